@@ -1,0 +1,247 @@
+"""The ``pingnav`` command line. User errors print one line and exit with code 2."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from pingnav import __version__
+from pingnav.errors import PingnavError
+
+MAP_HELP = (
+    "MAP is a native pingnav .geojson, a HULOP MapService features file or folder "
+    "(features.json with node_map.json), or a ROS map_server .yaml occupancy grid; "
+    "'default' or nothing is the embedded default building."
+)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="pingnav")
+def cli() -> None:
+    """pingnav: personalized instructions for blind walkers in buildings (PING, CoRL 2018)."""
+
+
+# ---------------------------------------------------------------------------- demo
+@cli.command()
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("out/demo"),
+    show_default=True,
+    help="Folder for the figures and routes.json.",
+)
+def demo(out: Path) -> None:
+    """The main job on the embedded default building.
+
+    Plans the study's three routes (route1: basement to third floor, route2: third to
+    first, route3: first back to the basement), draws each on the building
+    (OUT/route1.png, ...), writes OUT/routes.json and prints each route's instructions.
+    """
+    from pingnav.building.default import ROUTES, default_building
+    from pingnav.building.draw import draw_plan, save_figure
+    from pingnav.building.graph import CorridorGraph
+    from pingnav.building.route import describe, plan_route
+    from pingnav.fsio import write_json_atomic
+
+    plan = default_building()
+    graph = CorridorGraph(plan)
+    summary: dict[str, Any] = {"building": plan.name, "routes": {}}
+    for name, (a, b) in ROUTES.items():
+        route = plan_route(graph, a, b)
+        click.echo(f"{name}: {a} -> {b}, {route.length_m:.1f} m, floors {' -> '.join(map(str, route.floors))}")
+        for line in describe(route):
+            click.echo(f"  {line}")
+        fig = draw_plan(plan, route, title=f"{plan.name} building, {name}: {a} -> {b}")
+        save_figure(fig, out / f"{name}.png")
+        summary["routes"][name] = route.to_json()
+    summary["total_length_m"] = round(sum(r["length_m"] for r in summary["routes"].values()), 3)
+    write_json_atomic(out / "routes.json", summary)
+    click.echo(f"total {summary['total_length_m']:.1f} m; figures and routes.json in {out}")
+
+
+# ---------------------------------------------------------------------------- building
+@cli.group()
+def building() -> None:
+    """Inspect, draw and convert building maps."""
+
+
+@building.command("show")
+@click.argument("map_spec", metavar="[MAP]", required=False, default="default")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="PNG or SVG file.")
+@click.option("--from", "start", help="Draw the route from this node, landmark or x,y,floor ...")
+@click.option("--to", "goal", help="... to this one.")
+@click.option("--route", "route_name", help="A named route of the default building (route1, route2, route3).")
+@click.option("--floor", "floors", type=int, multiple=True, help="Draw only this floor (repeatable).")
+@click.option("--no-beacons", is_flag=True, help="Leave the BLE beacons out.")
+@click.option("--strict", is_flag=True, help="HULOP maps: fail on the first inconsistency.")
+def building_show(
+    map_spec: str,
+    out: Path,
+    start: str | None,
+    goal: str | None,
+    route_name: str | None,
+    floors: tuple[int, ...],
+    no_beacons: bool,
+    strict: bool,
+) -> None:
+    """Draw every floor of MAP (walls, graph, landmarks, beacons, optional route).
+
+    \b
+    MAP is a native pingnav .geojson, a HULOP features file or folder, or a
+    map_server .yaml; 'default' or nothing is the embedded default building.
+    """
+    from pingnav.building.draw import draw_plan, save_figure
+    from pingnav.building.io import load_map
+
+    plan = load_map(map_spec, strict=strict)
+    route = _route_for(plan, start, goal, route_name)
+    for f in floors:
+        if f not in plan.floors:
+            raise PingnavError(f"floor {f} is not in the map (floors: {', '.join(map(str, plan.floors))})")
+    fig = draw_plan(plan, route, floors=list(floors) or None, show_beacons=not no_beacons)
+    save_figure(fig, out)
+    click.echo(f"wrote {out}")
+
+
+@building.command("info")
+@click.argument("map_spec", metavar="[MAP]", required=False, default="default")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON object.")
+@click.option("--strict", is_flag=True, help="HULOP maps: fail on the first inconsistency.")
+def building_info(map_spec: str, as_json: bool, strict: bool) -> None:
+    """Summarize MAP: floors, graph, landmarks, beacons and what the import assumed.
+
+    \b
+    MAP is a native pingnav .geojson, a HULOP features file or folder, or a
+    map_server .yaml; 'default' or nothing is the embedded default building.
+    """
+    from collections import Counter
+
+    from pingnav.building.io import load_map
+
+    plan = load_map(map_spec, strict=strict)
+    walk_m = sum(lk.length_m for lk in plan.links.values() if not lk.is_connector)
+    info = {
+        "name": plan.name,
+        "floors": list(plan.floors),
+        "nodes": len(plan.nodes),
+        "links": len(plan.links),
+        "corridor_length_m": round(walk_m, 1),
+        "connectors": dict(Counter(lk.kind.value for lk in plan.connectors())),
+        "landmarks": dict(Counter(lm.type.value for lm in plan.landmarks)),
+        "obstacles": len(plan.obstacles),
+        "beacons": len(plan.beacons),
+        "free_space_m2": {str(k): round(f.free_space.area, 1) for k, f in plan.floors.items()},
+        "provenance": dict(plan.provenance),
+    }
+    if as_json:
+        click.echo(json.dumps(info, indent=2, ensure_ascii=False))
+        return
+    for key, value in info.items():
+        if key == "provenance":
+            continue
+        click.echo(f"{key}: {value}")
+    for w in plan.provenance.get("import_warnings", [])[:20]:
+        click.echo(f"import warning: {w}")
+
+
+@building.command("convert")
+@click.argument("map_spec", metavar="MAP")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Native .geojson to write.")
+@click.option("--strict", is_flag=True, help="HULOP maps: fail on the first inconsistency.")
+def building_convert(map_spec: str, out: Path, strict: bool) -> None:
+    """Convert MAP to pingnav's native GeoJSON (local metres, typed properties).
+
+    \b
+    MAP is a native pingnav .geojson, a HULOP features file or folder, or a
+    map_server .yaml; 'default' is the embedded default building.
+    """
+    from pingnav.building.io import load_map
+    from pingnav.building.native import save_native
+
+    plan = load_map(map_spec, strict=strict)
+    save_native(plan, out)
+    click.echo(f"wrote {out}")
+
+
+# ---------------------------------------------------------------------------- route
+@cli.command()
+@click.argument("map_spec", metavar="[MAP]", required=False, default="default")
+@click.option("--from", "start", help="Start: a node id, landmark id or name, or x,y,floor (x,y on one floor).")
+@click.option("--to", "goal", help="Goal, in the same forms.")
+@click.option("--route", "route_name", help="A named route of the default building (route1, route2, route3).")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON object (length_m, floors, nodes, turns, ...).")
+@click.option("--strict", is_flag=True, help="HULOP maps: fail on the first inconsistency.")
+def route(
+    map_spec: str, start: str | None, goal: str | None, route_name: str | None, as_json: bool, strict: bool
+) -> None:
+    """Plan a route on MAP and print it turn by turn.
+
+    \b
+    MAP is a native pingnav .geojson, a HULOP features file or folder, or a
+    map_server .yaml; 'default' or nothing is the embedded default building.
+    """
+    from pingnav.building.io import load_map
+    from pingnav.building.route import describe
+
+    plan = load_map(map_spec, strict=strict)
+    r = _route_for(plan, start, goal, route_name)
+    if r is None:
+        raise click.UsageError("give --from and --to, or --route")
+    if as_json:
+        click.echo(json.dumps(r.to_json(), indent=2, ensure_ascii=False))
+        return
+    click.echo(f"{r.start.spec} -> {r.goal.spec}: {r.length_m:.1f} m, floors {' -> '.join(map(str, r.floors))}")
+    for t in r.turns:
+        click.echo(f"  at {t.at_m:6.1f} m: {t.kind.value} {t.direction} ({t.angle_deg:+.0f} deg) at {t.node or 'a bend'}")
+    for fc in r.floor_changes:
+        click.echo(f"  at {fc.at_m:6.1f} m: {fc.via.value} from floor {fc.from_floor} to {fc.to_floor}")
+    click.echo("instructions:")
+    for line in describe(r):
+        click.echo(f"  {line}")
+
+
+def _route_for(plan: Any, start: str | None, goal: str | None, route_name: str | None) -> Any:
+    from pingnav.building.route import plan_route
+
+    if route_name is not None:
+        if start or goal:
+            raise click.UsageError("give either --route or --from/--to, not both")
+        named = plan.provenance.get("routes", {})
+        if route_name not in named:
+            known = ", ".join(sorted(named)) or "none"
+            raise PingnavError(f"map {plan.name!r} has no route named {route_name!r} (known: {known})")
+        start, goal = named[route_name]
+    if (start is None) != (goal is None):
+        raise click.UsageError("give both --from and --to")
+    if start is None or goal is None:
+        return None
+    return plan_route(plan, start, goal)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the CLI; a user error prints one line and returns 2."""
+    try:
+        cli.main(args=argv, prog_name="pingnav", standalone_mode=False)
+    except PingnavError as e:
+        click.echo(f"pingnav: error: {e}", err=True)
+        return 2
+    except click.ClickException as e:
+        e.show()
+        return e.exit_code
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        return 1
+    except click.exceptions.Exit as e:
+        return e.exit_code
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

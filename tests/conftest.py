@@ -1,0 +1,32 @@
+"""Shared fixtures: where the real data of ../shared/data lives (or PINGNAV_SHARED_DATA)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def shared_data_dir() -> Path:
+    env = os.environ.get("PINGNAV_SHARED_DATA")
+    return Path(env) if env else ROOT.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """The shared data folder; tests that need it skip, saying so, where it is absent."""
+    d = shared_data_dir()
+    if not d.is_dir():
+        pytest.skip(f"shared data folder {d} is absent (set PINGNAV_SHARED_DATA to use another)")
+    return d
+
+
+@pytest.fixture(scope="session")
+def cmu_dir(shared_data: Path) -> Path:
+    d = shared_data / "maps" / "cmu-hulop"
+    if not (d / "features.json").is_file():
+        pytest.skip(f"{d}/features.json is absent from the shared data")
+    return d
