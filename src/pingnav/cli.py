@@ -52,7 +52,7 @@ def demo(out: Path) -> None:
     summary: dict[str, Any] = {"building": plan.name, "routes": {}}
     for name, (a, b) in ROUTES.items():
         route = plan_route(graph, a, b)
-        click.echo(f"{name}: {a} -> {b}, {route.length_m:.1f} m, floors {' -> '.join(map(str, route.floors))}")
+        click.echo(f"{name}: {a} -> {b}, {route.length_m:.1f} m, floors {_floors(route.floors)}")
         for line in describe(route):
             click.echo(f"  {line}")
         fig = draw_plan(plan, route, title=f"{plan.name} building, {name}: {a} -> {b}")
@@ -71,11 +71,17 @@ def building() -> None:
 
 @building.command("show")
 @click.argument("map_spec", metavar="[MAP]", required=False, default="default")
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="PNG or SVG file.")
+@click.option(
+    "--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="PNG or SVG file."
+)
 @click.option("--from", "start", help="Draw the route from this node, landmark or x,y,floor ...")
 @click.option("--to", "goal", help="... to this one.")
-@click.option("--route", "route_name", help="A named route of the default building (route1, route2, route3).")
-@click.option("--floor", "floors", type=int, multiple=True, help="Draw only this floor (repeatable).")
+@click.option(
+    "--route", "route_name", help="A named route of the default building (route1, route2, route3)."
+)
+@click.option(
+    "--floor", "floors", type=int, multiple=True, help="Draw only this floor (repeatable)."
+)
 @click.option("--no-beacons", is_flag=True, help="Leave the BLE beacons out.")
 @click.option("--strict", is_flag=True, help="HULOP maps: fail on the first inconsistency.")
 def building_show(
@@ -101,7 +107,9 @@ def building_show(
     route = _route_for(plan, start, goal, route_name)
     for f in floors:
         if f not in plan.floors:
-            raise PingnavError(f"floor {f} is not in the map (floors: {', '.join(map(str, plan.floors))})")
+            raise PingnavError(
+                f"floor {f} is not in the map (floors: {', '.join(map(str, plan.floors))})"
+            )
     fig = draw_plan(plan, route, floors=list(floors) or None, show_beacons=not no_beacons)
     save_figure(fig, out)
     click.echo(f"wrote {out}")
@@ -150,7 +158,12 @@ def building_info(map_spec: str, as_json: bool, strict: bool) -> None:
 
 @building.command("convert")
 @click.argument("map_spec", metavar="MAP")
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Native .geojson to write.")
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Native .geojson to write.",
+)
 @click.option("--strict", is_flag=True, help="HULOP maps: fail on the first inconsistency.")
 def building_convert(map_spec: str, out: Path, strict: bool) -> None:
     """Convert MAP to pingnav's native GeoJSON (local metres, typed properties).
@@ -170,13 +183,29 @@ def building_convert(map_spec: str, out: Path, strict: bool) -> None:
 # ---------------------------------------------------------------------------- route
 @cli.command()
 @click.argument("map_spec", metavar="[MAP]", required=False, default="default")
-@click.option("--from", "start", help="Start: a node id, landmark id or name, or x,y,floor (x,y on one floor).")
+@click.option(
+    "--from",
+    "start",
+    help="Start: a node id, landmark id or name, or x,y,floor (x,y on one floor).",
+)
 @click.option("--to", "goal", help="Goal, in the same forms.")
-@click.option("--route", "route_name", help="A named route of the default building (route1, route2, route3).")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON object (length_m, floors, nodes, turns, ...).")
+@click.option(
+    "--route", "route_name", help="A named route of the default building (route1, route2, route3)."
+)
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print a JSON object (length_m, floors, nodes, turns, ...).",
+)
 @click.option("--strict", is_flag=True, help="HULOP maps: fail on the first inconsistency.")
 def route(
-    map_spec: str, start: str | None, goal: str | None, route_name: str | None, as_json: bool, strict: bool
+    map_spec: str,
+    start: str | None,
+    goal: str | None,
+    route_name: str | None,
+    as_json: bool,
+    strict: bool,
 ) -> None:
     """Plan a route on MAP and print it turn by turn.
 
@@ -194,14 +223,23 @@ def route(
     if as_json:
         click.echo(json.dumps(r.to_json(), indent=2, ensure_ascii=False))
         return
-    click.echo(f"{r.start.spec} -> {r.goal.spec}: {r.length_m:.1f} m, floors {' -> '.join(map(str, r.floors))}")
+    click.echo(f"{r.start.spec} -> {r.goal.spec}: {r.length_m:.1f} m, floors {_floors(r.floors)}")
     for t in r.turns:
-        click.echo(f"  at {t.at_m:6.1f} m: {t.kind.value} {t.direction} ({t.angle_deg:+.0f} deg) at {t.node or 'a bend'}")
+        click.echo(
+            f"  at {t.at_m:6.1f} m: {t.kind.value} {t.direction} "
+            f"({t.angle_deg:+.0f} deg) at {t.node or 'a bend'}"
+        )
     for fc in r.floor_changes:
-        click.echo(f"  at {fc.at_m:6.1f} m: {fc.via.value} from floor {fc.from_floor} to {fc.to_floor}")
+        click.echo(
+            f"  at {fc.at_m:6.1f} m: {fc.via.value} from floor {fc.from_floor} to {fc.to_floor}"
+        )
     click.echo("instructions:")
     for line in describe(r):
         click.echo(f"  {line}")
+
+
+def _floors(floors: tuple[int, ...]) -> str:
+    return " -> ".join(map(str, floors))
 
 
 def _route_for(plan: Any, start: str | None, goal: str | None, route_name: str | None) -> Any:
@@ -213,7 +251,9 @@ def _route_for(plan: Any, start: str | None, goal: str | None, route_name: str |
         named = plan.provenance.get("routes", {})
         if route_name not in named:
             known = ", ".join(sorted(named)) or "none"
-            raise PingnavError(f"map {plan.name!r} has no route named {route_name!r} (known: {known})")
+            raise PingnavError(
+                f"map {plan.name!r} has no route named {route_name!r} (known: {known})"
+            )
         start, goal = named[route_name]
     if (start is None) != (goal is None):
         raise click.UsageError("give both --from and --to")

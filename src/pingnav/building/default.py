@@ -222,7 +222,9 @@ def default_building() -> FloorPlan:
         if level == 1:
             parts.append(shapely.box(*ATRIUM))
         free = as_multipolygon(shapely.union_all(parts))
-        floors.append(Floor(level, free, name={-1: "basement", 1: "first floor", 3: "third floor"}[level]))
+        floors.append(
+            Floor(level, free, name={-1: "basement", 1: "first floor", 3: "third floor"}[level])
+        )
     landmarks = [Landmark(i, t, x, y, f, name) for i, f, t, x, y, name in _LANDMARKS]
     obstacles = [
         Obstacle(i, f, Point(x, y).buffer(r, quad_segs=4), "pillar") for i, f, x, y, r in _PILLARS
@@ -240,7 +242,8 @@ def default_building() -> FloorPlan:
         beacons,
         provenance={
             "format": "embedded",
-            "description": "pingnav's embedded default building (three floors, elevator at the origin)",
+            "description": "pingnav's embedded default building "
+            "(three floors, elevator at the origin)",
             "routes": {k: list(v) for k, v in ROUTES.items()},
         },
         source="<embedded default building>",

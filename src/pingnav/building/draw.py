@@ -3,23 +3,24 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import PathPatch  # noqa: E402
-from matplotlib.path import Path as MplPath  # noqa: E402
-from shapely.geometry import MultiPolygon, Polygon  # noqa: E402
-from shapely.geometry.base import BaseGeometry  # noqa: E402
+import matplotlib.pyplot as plt
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import PathPatch
+from matplotlib.path import Path as MplPath
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.base import BaseGeometry
 
-from pingnav.building.model import LANDMARK_TYPES, FloorPlan  # noqa: E402
-from pingnav.building.route import Route  # noqa: E402
-from pingnav.errors import PingnavError  # noqa: E402
-from pingnav.fsio import write_with  # noqa: E402
+from pingnav.building.model import LANDMARK_TYPES, FloorPlan
+from pingnav.building.route import Route
+from pingnav.errors import PingnavError
+from pingnav.fsio import write_with
 
 FORMATS = (".png", ".svg")
 _CMAP = plt.get_cmap("tab20")
@@ -53,11 +54,21 @@ def draw_plan(
         if any(lm.type == t for lm in plan.landmarks)
     ]
     if show_beacons and plan.beacons:
-        handles.append(plt.Line2D([], [], marker="^", ls="", color="tab:purple", ms=4, label="BLE beacon"))
+        handles.append(
+            plt.Line2D([], [], marker="^", ls="", color="tab:purple", ms=4, label="BLE beacon")
+        )
     if route is not None:
-        handles.append(plt.Line2D([], [], color="red", lw=2.5, label=f"route ({route.length_m:.0f} m)"))
+        handles.append(
+            plt.Line2D([], [], color="red", lw=2.5, label=f"route ({route.length_m:.0f} m)")
+        )
     if handles:
-        fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 7), fontsize=8, frameon=False)
+        fig.legend(
+            handles=handles,
+            loc="lower center",
+            ncol=min(len(handles), 7),
+            fontsize=8,
+            frameon=False,
+        )
     fig.suptitle(title or f"{plan.name}: {n} floor(s)")
     fig.tight_layout(rect=(0, 0.06, 1, 0.96))
     return fig
@@ -86,38 +97,62 @@ def _draw_floor(
         for end in (lk.start, lk.end):
             nd = plan.nodes[end]
             if nd.floor == level:
-                ax.scatter([nd.x], [nd.y], s=40, marker="s", facecolor="none", edgecolor="black", zorder=4)
+                ax.scatter(
+                    [nd.x], [nd.y], s=40, marker="s", facecolor="none", edgecolor="black", zorder=4
+                )
     if show_beacons:
         bs = plan.beacons_on(level)
         if bs:
-            ax.scatter([b.x for b in bs], [b.y for b in bs], s=6, marker="^", color="tab:purple", zorder=4)
+            ax.scatter(
+                [b.x for b in bs], [b.y for b in bs], s=6, marker="^", color="tab:purple", zorder=4
+            )
     for lm in plan.landmarks_on(level):
-        ax.scatter([lm.x], [lm.y], s=16, color=_LM_COLOR[lm.type], edgecolor="black", lw=0.3, zorder=5)
+        ax.scatter(
+            [lm.x], [lm.y], s=16, color=_LM_COLOR[lm.type], edgecolor="black", lw=0.3, zorder=5
+        )
     if route is not None:
-        pts, fl = route.points, route.point_floors
+        rpts, fl = route.points, route.point_floors
         on = fl == level
         # draw each run of consecutive points on this floor
         start = None
-        for i in range(len(pts) + 1):
-            if i < len(pts) and on[i]:
+        for i in range(len(rpts) + 1):
+            if i < len(rpts) and on[i]:
                 start = i if start is None else start
             elif start is not None:
-                seg = pts[start:i]
+                seg = rpts[start:i]
                 ax.plot(seg[:, 0], seg[:, 1], color="red", lw=2.5, zorder=6, solid_capstyle="round")
                 start = None
         if route.start.floor == level:
-            ax.scatter([route.start.x], [route.start.y], s=70, color="red", edgecolor="white", zorder=7)
+            ax.scatter(
+                [route.start.x], [route.start.y], s=70, color="red", edgecolor="white", zorder=7
+            )
         if route.goal.floor == level:
-            ax.scatter([route.goal.x], [route.goal.y], s=140, marker="*", color="red", edgecolor="white", zorder=7)
+            ax.scatter(
+                [route.goal.x],
+                [route.goal.y],
+                s=140,
+                marker="*",
+                color="red",
+                edgecolor="white",
+                zorder=7,
+            )
         for t in route.turns:
             if t.floor == level:
-                ax.annotate(f"{t.kind.value} {t.direction}", (t.x, t.y), fontsize=6, color="darkred", zorder=8)
+                ax.annotate(
+                    f"{t.kind.value} {t.direction}",
+                    (t.x, t.y),
+                    fontsize=6,
+                    color="darkred",
+                    zorder=8,
+                )
     minx, miny, maxx, maxy = floor.free_space.bounds
     pad = 3.0
     ax.set_xlim(minx - pad, maxx + pad)
     ax.set_ylim(miny - pad, maxy + pad)
     ax.set_aspect("equal")
-    label = f"floor {level}" + (f" ({floor.name})" if floor.name and floor.name != f"floor {level}" else "")
+    label = f"floor {level}" + (
+        f" ({floor.name})" if floor.name and floor.name != f"floor {level}" else ""
+    )
     ax.set_title(label)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -133,12 +168,14 @@ def _patch(ax: Axes, geom: BaseGeometry, *, face: str, edge: str, lw: float) -> 
         polys = [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon)]
     for poly in polys:
         verts: list[tuple[float, float]] = []
-        codes: list[int] = []
+        codes: list[Any] = []
         for ring in (poly.exterior, *poly.interiors):
             cs = list(ring.coords)
             verts.extend(cs)
             codes.extend([MplPath.MOVETO] + [MplPath.LINETO] * (len(cs) - 2) + [MplPath.CLOSEPOLY])
-        ax.add_patch(PathPatch(MplPath(verts, codes), facecolor=face, edgecolor=edge, lw=lw, zorder=1))
+        ax.add_patch(
+            PathPatch(MplPath(verts, codes), facecolor=face, edgecolor=edge, lw=lw, zorder=1)
+        )
 
 
 def save_figure(fig: Figure, out: str | Path, *, dpi: int = 130) -> Path:

@@ -6,6 +6,7 @@ single-floor map), which are snapped to the nearest link of their floor.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -106,7 +107,10 @@ class CorridorGraph:
                 and plan.nodes[lk.end].floor == level
             ]
             if links:
-                self._trees[level] = (shapely.STRtree([LineString(lk.coords) for lk in links]), links)
+                self._trees[level] = (
+                    shapely.STRtree([LineString(lk.coords) for lk in links]),
+                    links,
+                )
 
     # ------------------------------------------------------------------ ends
     def resolve(self, spec: str) -> Endpoint:
@@ -227,7 +231,10 @@ class CorridorGraph:
         geo_len = LineString(lk.coords).length
         to_start = _sub_line(lk.coords, end.along_m, 0.0)
         to_end = _sub_line(lk.coords, end.along_m, geo_len)
-        for other, piece, geo in ((lk.start, to_start, end.along_m), (lk.end, to_end, geo_len - end.along_m)):
+        for other, piece, geo in (
+            (lk.start, to_start, end.along_m),
+            (lk.end, to_end, geo_len - end.along_m),
+        ):
             length = _scale_len(lk, geo)
             g.add_edge(name, other, link=lk.id, cost=length)
             extra[(name, other)] = (length, piece, lk.id)
@@ -241,7 +248,7 @@ class CorridorGraph:
     ) -> GraphPath:
         plan = self.plan
         links, coords, lengths, floors, kinds = [], [], [], [], []
-        for u, v in zip(nodes[:-1], nodes[1:], strict=True):
+        for u, v in itertools.pairwise(nodes):
             fu = self.graph.nodes[u]["floor"]
             fv = self.graph.nodes[v]["floor"]
             if (u, v) in extra:
@@ -280,7 +287,10 @@ class CorridorGraph:
                         f"no route from {a.spec!r} to {b.spec!r}: floor {f} has no elevator, "
                         "escalator or stairs to another floor"
                     )
-        return f"no route from {a.spec!r} (floor {a.floor}) to {b.spec!r} (floor {b.floor}): not connected"
+        return (
+            f"no route from {a.spec!r} (floor {a.floor}) to {b.spec!r} "
+            f"(floor {b.floor}): not connected"
+        )
 
     def nearest_nodes(self, xy: np.ndarray, level: int) -> list[str]:
         """Ids of the graph nodes nearest to each point ``xy`` (N x 2) on ``level``."""

@@ -25,7 +25,9 @@ def load_map(spec: str | Path | None = None, *, strict: bool = False) -> FloorPl
         return default_building()
     path = Path(spec)
     if not path.exists():
-        raise MapError("no such file or folder (give a map file, a folder, or 'default')", file=path)
+        raise MapError(
+            "no such file or folder (give a map file, a folder, or 'default')", file=path
+        )
     if path.is_file() and path.suffix.lower() in (".yaml", ".yml"):
         from pingnav.building.occupancy import load_occupancy_grid
 

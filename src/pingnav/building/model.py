@@ -245,9 +245,13 @@ class FloorPlan:
             for x, y in lk.coords:
                 _check_finite(source, item, x, y)
             if not (math.isfinite(lk.length_m) and lk.length_m >= 0):
-                raise MapError(f"length {lk.length_m} is not a non-negative number", file=source, item=item)
+                raise MapError(
+                    f"length {lk.length_m} is not a non-negative number", file=source, item=item
+                )
             if not (math.isfinite(lk.width_m) and lk.width_m > 0):
-                raise MapError(f"width {lk.width_m} is not a positive number", file=source, item=item)
+                raise MapError(
+                    f"width {lk.width_m} is not a positive number", file=source, item=item
+                )
             a, b = self.nodes[lk.start], self.nodes[lk.end]
             if a.floor != b.floor and not lk.is_connector:
                 raise MapError(
@@ -259,19 +263,27 @@ class FloorPlan:
         for lm in self.landmarks:
             _check_finite(source, f"landmark {lm.id}", lm.x, lm.y)
             if lm.floor not in self.floors:
-                raise MapError(f"floor {lm.floor} is not defined", file=source, item=f"landmark {lm.id}")
-        for b in self.beacons:
-            _check_finite(source, f"beacon {b.id}", b.x, b.y)
-            if b.floor not in self.floors:
-                raise MapError(f"floor {b.floor} is not defined", file=source, item=f"beacon {b.id}")
+                raise MapError(
+                    f"floor {lm.floor} is not defined", file=source, item=f"landmark {lm.id}"
+                )
+        for bc in self.beacons:
+            _check_finite(source, f"beacon {bc.id}", bc.x, bc.y)
+            if bc.floor not in self.floors:
+                raise MapError(
+                    f"floor {bc.floor} is not defined", file=source, item=f"beacon {bc.id}"
+                )
         for ob in self.obstacles:
             if ob.floor not in self.floors:
-                raise MapError(f"floor {ob.floor} is not defined", file=source, item=f"obstacle {ob.id}")
+                raise MapError(
+                    f"floor {ob.floor} is not defined", file=source, item=f"obstacle {ob.id}"
+                )
             if not ob.polygon.is_valid or ob.polygon.is_empty:
                 raise MapError("polygon is empty or invalid", file=source, item=f"obstacle {ob.id}")
         for f in self.floors.values():
             if not f.free_space.is_valid:
-                raise MapError("free space polygon is invalid", file=source, item=f"floor {f.level}")
+                raise MapError(
+                    "free space polygon is invalid", file=source, item=f"floor {f.level}"
+                )
             if f.free_space.is_empty:
                 raise MapError("floor has no free space", file=source, item=f"floor {f.level}")
         if not self.nodes:

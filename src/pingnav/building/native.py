@@ -85,7 +85,13 @@ def plan_to_geojson(plan: FloorPlan) -> dict[str, Any]:
         )
     for ob in plan.obstacles:
         feats.append(
-            _feature(mapping(ob.polygon), kind="obstacle", id=ob.id, floor=ob.floor, obstacle_kind=ob.kind)
+            _feature(
+                mapping(ob.polygon),
+                kind="obstacle",
+                id=ob.id,
+                floor=ob.floor,
+                obstacle_kind=ob.kind,
+            )
         )
     for b in plan.beacons:
         feats.append(
@@ -114,7 +120,9 @@ def plan_to_geojson(plan: FloorPlan) -> dict[str, Any]:
 
 def dumps(plan: FloorPlan) -> str:
     """The native file text of ``plan`` (deterministic)."""
-    return json.dumps(plan_to_geojson(plan), ensure_ascii=False, allow_nan=False, separators=(",", ":"))
+    return json.dumps(
+        plan_to_geojson(plan), ensure_ascii=False, allow_nan=False, separators=(",", ":")
+    )
 
 
 def save_native(plan: FloorPlan, path: str | Path) -> None:
@@ -134,25 +142,33 @@ def load_native(path: str | Path) -> FloorPlan:
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as e:
-        raise MapError(f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", file=path) from None
+        raise MapError(
+            f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", file=path
+        ) from None
     return plan_from_geojson(obj, source=str(path))
 
 
 def is_native(obj: Any) -> bool:
-    return isinstance(obj, dict) and isinstance(obj.get("pingnav"), dict) and obj["pingnav"].get("format") == FORMAT
+    return (
+        isinstance(obj, dict)
+        and isinstance(obj.get("pingnav"), dict)
+        and obj["pingnav"].get("format") == FORMAT
+    )
 
 
 def plan_from_geojson(obj: Any, *, source: str | None = None) -> FloorPlan:
     """Build a validated plan from a native GeoJSON object."""
     if not is_native(obj):
         raise MapError(
-            "is not a pingnav map: expected a FeatureCollection with pingnav.format "
-            f"{FORMAT!r}",
+            f"is not a pingnav map: expected a FeatureCollection with pingnav.format {FORMAT!r}",
             file=source,
         )
     meta = obj["pingnav"]
     if meta.get("version") != VERSION:
-        raise MapError(f"unsupported version {meta.get('version')!r} (this pingnav reads {VERSION})", file=source)
+        raise MapError(
+            f"unsupported version {meta.get('version')!r} (this pingnav reads {VERSION})",
+            file=source,
+        )
     features = obj.get("features")
     if not isinstance(features, list):
         raise MapError("'features' is not a list", file=source)
@@ -167,7 +183,13 @@ def plan_from_geojson(obj: Any, *, source: str | None = None) -> FloorPlan:
         kind = r.kind
         if kind == "floor":
             geom = r.polygonal()
-            floors.append(Floor(level=r.integer("level"), free_space=as_multipolygon(geom), name=r.text("name", "")))
+            floors.append(
+                Floor(
+                    level=r.integer("level"),
+                    free_space=as_multipolygon(geom),
+                    name=r.text("name", ""),
+                )
+            )
         elif kind == "node":
             x, y = r.point()
             nodes.append(Node(id=r.text("id"), x=x, y=y, floor=r.integer("floor")))
@@ -204,7 +226,12 @@ def plan_from_geojson(obj: Any, *, source: str | None = None) -> FloorPlan:
             if not isinstance(geom, Polygon):
                 raise r.error("obstacle geometry must be a single Polygon")
             obstacles.append(
-                Obstacle(id=r.text("id"), floor=r.integer("floor"), polygon=geom, kind=r.text("obstacle_kind", "obstacle"))
+                Obstacle(
+                    id=r.text("id"),
+                    floor=r.integer("floor"),
+                    polygon=geom,
+                    kind=r.text("obstacle_kind", "obstacle"),
+                )
             )
         elif kind == "beacon":
             x, y = r.point()
@@ -226,7 +253,9 @@ def plan_from_geojson(obj: Any, *, source: str | None = None) -> FloorPlan:
     prov = meta.get("provenance", {})
     if not isinstance(prov, dict):
         raise MapError("pingnav.provenance is not an object", file=source)
-    return FloorPlan.create(name, floors, nodes, links, landmarks, obstacles, beacons, prov, source=source)
+    return FloorPlan.create(
+        name, floors, nodes, links, landmarks, obstacles, beacons, prov, source=source
+    )
 
 
 class _Reader:
@@ -244,7 +273,9 @@ class _Reader:
         self.props = props
         kind = props.get("kind")
         ident = props.get("id")
-        self.label = f"feature {index}" + (f" ({kind} {ident})" if ident is not None else f" ({kind})")
+        self.label = f"feature {index}" + (
+            f" ({kind} {ident})" if ident is not None else f" ({kind})"
+        )
         if kind not in KINDS:
             raise self.error(f"unknown feature kind {kind!r} (expected one of {', '.join(KINDS)})")
         self.kind: str = kind
@@ -317,7 +348,7 @@ class _Reader:
             raise self.error(f"bad polygon coordinates: {e}") from None
         if geom.is_empty or not geom.is_valid:
             raise self.error("polygon is empty or invalid (self-intersecting?)")
-        return geom  # type: ignore[no-any-return]
+        return geom
 
 
 _REQUIRED = object()

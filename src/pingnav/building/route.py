@@ -159,7 +159,12 @@ class Route:
         seg = cum[i + 1] - cum[i]
         t = 0.0 if seg <= 0 else (s - cum[i]) / seg
         p = self.points[i] + t * (self.points[i + 1] - self.points[i])
-        return float(p[0]), float(p[1]), int(self.point_floors[i + 1 if t >= 1 else i]), self.heading_at(s)
+        return (
+            float(p[0]),
+            float(p[1]),
+            int(self.point_floors[i + 1 if t >= 1 else i]),
+            self.heading_at(s),
+        )
 
     def heading_at(self, s_m: float) -> float:
         """Heading of the route (radians) at ``s_m``: of the segment ahead of it."""
@@ -270,13 +275,17 @@ def route_from_path(
             prev = floor_changes[-1] if floor_changes else None
             if prev is not None and k > 0 and path.kinds[k - 1] == kind and prev.to_floor == fu:
                 # one ride through several floors (an elevator passing floor 1)
-                floor_changes[-1] = FloorChange(prev.at_m, kind, prev.from_floor, fv, prev.links + (path.links[k],))
+                floor_changes[-1] = FloorChange(
+                    prev.at_m, kind, prev.from_floor, fv, (*prev.links, path.links[k])
+                )
             else:
                 floor_changes.append(FloorChange(s, kind, fu, fv, (path.links[k],)))
         for j in range(1, len(seg)):
             pts.append((float(seg[j, 0]), float(seg[j, 1])))
             floors.append(fv if j == len(seg) - 1 else fu)
-            cum.append(s + (geo[j] * scale if geo[-1] > 0 else (length if j == len(seg) - 1 else 0.0)))
+            cum.append(
+                s + (geo[j] * scale if geo[-1] > 0 else (length if j == len(seg) - 1 else 0.0))
+            )
             vertex_nodes.append(path.nodes[k + 1] if j == len(seg) - 1 else "")
         s += length
     points = np.asarray(pts, dtype=float)
@@ -391,11 +400,20 @@ def _route_landmarks(
 def _with_waypoints(route: Route, options: RouteOptions) -> Route:
     marks: list[tuple[float, str]] = []
     for t in route.turns:
-        marks.append((t.at_m + options.waypoint_after_turn_m, f"after {t.kind.value} {t.direction}"))
+        marks.append(
+            (t.at_m + options.waypoint_after_turn_m, f"after {t.kind.value} {t.direction}")
+        )
     for fc in route.floor_changes:
-        marks.append((fc.at_m + _ride_len(route, fc) + options.waypoint_after_turn_m, f"after {fc.via.value}"))
+        marks.append(
+            (
+                fc.at_m + _ride_len(route, fc) + options.waypoint_after_turn_m,
+                f"after {fc.via.value}",
+            )
+        )
     for nl in route.landmarks:
-        marks.append((nl.at_m + options.waypoint_after_landmark_m, f"after {nl.landmark.type.value}"))
+        marks.append(
+            (nl.at_m + options.waypoint_after_landmark_m, f"after {nl.landmark.type.value}")
+        )
     total = float(route.cum_m[-1])
     marks = sorted((min(s, total), r) for s, r in marks if s < total - options.min_waypoint_gap_m)
     wps: list[Waypoint] = []
@@ -426,7 +444,9 @@ def describe(route: Route) -> list[str]:
     for t in route.turns:
         events.append((t.at_m, 0.0, _turn_phrase(t)))
     for fc in route.floor_changes:
-        events.append((fc.at_m, _ride_len(route, fc), f"take the {fc.via.value} to floor {fc.to_floor}"))
+        events.append(
+            (fc.at_m, _ride_len(route, fc), f"take the {fc.via.value} to floor {fc.to_floor}")
+        )
     events.sort(key=lambda e: e[0])
     lines: list[str] = []
     s = 0.0
@@ -459,4 +479,4 @@ def _round_distance(d_m: float) -> int:
         return int(d_m // 10 * 10)
     if d_m > 10:
         return int(d_m // 5 * 5)
-    return int(round(d_m))
+    return round(d_m)

@@ -21,6 +21,7 @@ has every obstacle bin set.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -52,7 +53,7 @@ class EgoBins:
         if abs(k - round(k)) > 1e-9 or k < 1:
             raise ValueError("heading_step_deg must divide the sector width")
         edges = self.ring_edges_m
-        if len(edges) < 2 or edges[0] != 0.0 or any(b <= a for a, b in zip(edges, edges[1:], strict=False)):
+        if len(edges) < 2 or edges[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(edges)):
             raise ValueError("ring_edges_m must start at 0 and increase")
         if len(edges) - 1 > 8:
             raise ValueError("at most 8 rings")
@@ -67,11 +68,11 @@ class EgoBins:
 
     @property
     def n_dirs(self) -> int:
-        return int(round(360.0 / self.heading_step_deg))
+        return round(360.0 / self.heading_step_deg)
 
     @property
     def rays_per_sector(self) -> int:
-        return int(round(360.0 / self.n_sectors / self.heading_step_deg))
+        return round(360.0 / self.n_sectors / self.heading_step_deg)
 
 
 @dataclass
@@ -143,7 +144,9 @@ class EgoFeatures:
                 continue
             table = self.table(level)
             out[sel, :nb] = self._obstacles_on(table, x[sel], y[sel], h[sel])
-            out[sel, nb:] = self._landmarks_on(table, x[sel], y[sel], h[sel]).reshape(-1, nb * self.n_landmark_types)
+            out[sel, nb:] = self._landmarks_on(table, x[sel], y[sel], h[sel]).reshape(
+                -1, nb * self.n_landmark_types
+            )
         return out
 
     # ------------------------------------------------------------------ internals
@@ -157,7 +160,9 @@ class EgoFeatures:
         idx[inside] = t.cell_index[row[inside], col[inside]]
         return idx
 
-    def _obstacles_on(self, t: _FloorTable, x: np.ndarray, y: np.ndarray, h: np.ndarray) -> np.ndarray:
+    def _obstacles_on(
+        self, t: _FloorTable, x: np.ndarray, y: np.ndarray, h: np.ndarray
+    ) -> np.ndarray:
         b = self.bins
         idx = self._cells(t, x, y)
         ok = idx >= 0
@@ -168,7 +173,9 @@ class EgoFeatures:
         bits = (masks[:, :, None] >> np.arange(b.n_rings, dtype=np.uint8)) & 1
         return bits.reshape(len(x), b.n_bins).astype(bool)
 
-    def _landmarks_on(self, t: _FloorTable, x: np.ndarray, y: np.ndarray, h: np.ndarray) -> np.ndarray:
+    def _landmarks_on(
+        self, t: _FloorTable, x: np.ndarray, y: np.ndarray, h: np.ndarray
+    ) -> np.ndarray:
         b = self.bins
         n = len(x)
         out = np.zeros((n, b.n_bins, self.n_landmark_types), dtype=bool)
@@ -203,15 +210,15 @@ class EgoFeatures:
         r_max = b.ring_edges_m[-1]
         minx, miny, maxx, maxy = walk.bounds
         origin = np.array([math.floor(minx / res) * res - res, math.floor(miny / res) * res - res])
-        cols = int(math.ceil((maxx - origin[0]) / res)) + 2
-        rows = int(math.ceil((maxy - origin[1]) / res)) + 2
+        cols = math.ceil((maxx - origin[0]) / res) + 2
+        rows = math.ceil((maxy - origin[1]) / res) + 2
         cx = origin[0] + (np.arange(cols) + 0.5) * res
         cy = origin[1] + (np.arange(rows) + 0.5) * res
         gx, gy = np.meshgrid(cx, cy)
         shapely.prepare(walk)
         free = shapely.contains_xy(walk, gx, gy)
         occupied = ~free
-        pad = int(math.ceil(r_max / res)) + 2
+        pad = math.ceil(r_max / res) + 2
         occ_p = np.pad(occupied, pad, constant_values=True)
         dom_rows, dom_cols = np.nonzero(free)
         n_dom = len(dom_rows)
@@ -225,7 +232,8 @@ class EgoFeatures:
         for d in range(b.n_dirs):
             theta = math.radians(d * b.heading_step_deg)
             offs = np.stack(
-                [np.rint(radii * math.sin(theta) / res), np.rint(radii * math.cos(theta) / res)], axis=1
+                [np.rint(radii * math.sin(theta) / res), np.rint(radii * math.cos(theta) / res)],
+                axis=1,
             ).astype(np.int64)
             seen: set[tuple[int, int, int]] = set()
             acc = np.zeros(n_dom, dtype=np.uint8)

@@ -1,0 +1,110 @@
+"""Every CLI command, with tiny inputs: outputs, exit codes and one-line errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from pingnav.cli import main
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_help_on_every_command(capsys: pytest.CaptureFixture[str]) -> None:
+    for cmd in (
+        [],
+        ["demo"],
+        ["route"],
+        ["building"],
+        ["building", "show"],
+        ["building", "info"],
+        ["building", "convert"],
+    ):
+        code, out, _ = run(capsys, *cmd, "--help")
+        assert code == 0 and "Usage:" in out
+
+
+def test_demo_writes_figures_and_routes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "demo", "--out", str(tmp_path))
+    assert code == 0
+    assert "route1: B1-lockers -> F3-office" in out and "take the elevator to floor 3" in out
+    for name in ("route1", "route2", "route3"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+    routes = json.loads((tmp_path / "routes.json").read_text())
+    assert set(routes["routes"]) == {"route1", "route2", "route3"}
+    assert routes["total_length_m"] == pytest.approx(
+        sum(r["length_m"] for r in routes["routes"].values())
+    )
+
+
+def test_route_json(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(
+        capsys, "route", "default", "--from", "B1-lockers", "--to", "F3-office", "--json"
+    )
+    assert code == 0
+    j = json.loads(out)
+    assert (
+        j["floors"] == [-1, 3] and j["nodes"][0] == "B1-lockers" and j["nodes"][-1] == "F3-office"
+    )
+    assert all({"kind", "direction", "angle_deg", "at_m"} <= set(t) for t in j["turns"])
+
+
+def test_route_text_and_named_route(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "route", "--route", "route2")
+    assert code == 0 and "F3-office -> F1-info" in out and "slight" in out
+
+
+def test_building_show_and_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    svg = tmp_path / "b.svg"
+    code, _, _ = run(capsys, "building", "show", "--out", str(svg), "--route", "route3")
+    assert code == 0 and svg.read_text().lstrip().startswith("<?xml")
+    native = tmp_path / "b.geojson"
+    code, _, _ = run(capsys, "building", "convert", "default", "--out", str(native))
+    assert code == 0
+    code, out, _ = run(capsys, "building", "info", str(native), "--json")
+    assert code == 0 and json.loads(out)["floors"] == [-1, 1, 3]
+    code, out, _ = run(capsys, "route", str(native), "--from", "F1-cafe", "--to", "mail room")
+    assert code == 0 and "floors 1 -> -1" in out
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["route", "--from", "nowhere", "--to", "F1-info"], "'nowhere' is not a node id"),
+        (["route", "--from", "B1-lockers", "--to", "5,5,1"], "inside a wall"),
+        (["route", "--route", "route9"], "no route named 'route9'"),
+        (["building", "info", "/no/such/map.geojson"], "/no/such/map.geojson: no such file"),
+        (["building", "show", "--out", "x.gif"], "x.gif: output must end in .png or .svg"),
+    ],
+)
+def test_user_errors_are_one_line_exit_2(
+    args: list[str],
+    needle: str,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    code, _out, err = run(capsys, *args)
+    assert code == 2
+    assert needle in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []  # nothing half-written
+
+
+def test_bad_json_map_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.geojson"
+    bad.write_text("{nope")
+    code, _, err = run(capsys, "route", str(bad), "--from", "a", "--to", "b")
+    assert code == 2 and f"{bad}: invalid JSON at line 1" in err
+
+
+def test_usage_error_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(capsys, "route", "--from", "a")
+    assert code == 2 and "give both --from and --to" in err
