@@ -104,6 +104,10 @@ class RouteOptions:
 
     turn_merge_m: float = 3.0
     """Bends closer than this along the route, turning the same way, make one turn."""
+    turn_simplify_m: float = 0.4
+    """Before turns are read, the path is simplified (Douglas-Peucker) with this tolerance
+    [m], so that the wiggles of a map's centre lines (skeletons of occupancy grids,
+    hand-drawn links) are not read as turns."""
     landmark_reach_m: float = 2.5
     """Landmarks this close to the route (same floor) are 'on the route'."""
     waypoint_after_turn_m: float = 2.0
@@ -320,17 +324,24 @@ def _find_turns(
 ) -> list[Turn]:
     """Heading changes at the route's vertices, bends close together merged into one."""
     n = len(points)
+    keep = np.zeros(n, dtype=bool)
+    start = 0
+    for i in range(1, n + 1):  # simplify each run of points on one floor
+        if i == n or floors[i] != floors[start]:
+            keep[[start + k for k in _simplify(points[start:i], options.turn_simplify_m)]] = True
+            start = i
+    idx = np.nonzero(keep)[0]
     bends: list[tuple[int, float]] = []  # (vertex index, signed deflection rad)
-    for i in range(1, n - 1):
-        if not (floors[i - 1] == floors[i] == floors[i + 1]):
+    for a, i, c in zip(idx[:-2], idx[1:-1], idx[2:], strict=True):
+        if not (floors[a] == floors[i] == floors[c]):
             continue
-        d_in = points[i] - points[i - 1]
-        d_out = points[i + 1] - points[i]
+        d_in = points[i] - points[a]
+        d_out = points[c] - points[i]
         if np.hypot(*d_in) < 1e-9 or np.hypot(*d_out) < 1e-9:
             continue
         defl = wrap_angle(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
         if abs(defl) > math.radians(1.0):
-            bends.append((i, defl))
+            bends.append((int(i), defl))
     # merge runs of same-signed bends that lie within turn_merge_m of one another
     groups: list[list[tuple[int, float]]] = []
     for b in bends:
@@ -363,6 +374,32 @@ def _find_turns(
             )
         )
     return turns
+
+
+def _simplify(points: np.ndarray, tol_m: float) -> list[int]:
+    """Indices of the points Douglas-Peucker keeps (always the first and the last)."""
+    n = len(points)
+    if n <= 2 or tol_m <= 0:
+        return list(range(n))
+    keep = {0, n - 1}
+    stack = [(0, n - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        seg = points[b] - points[a]
+        rel = points[a + 1 : b] - points[a]
+        norm = math.hypot(seg[0], seg[1])
+        if norm < 1e-12:
+            dist = np.hypot(rel[:, 0], rel[:, 1])
+        else:
+            dist = np.abs(seg[0] * rel[:, 1] - seg[1] * rel[:, 0]) / norm
+        k = int(np.argmax(dist))
+        if dist[k] > tol_m:
+            m = a + 1 + k
+            keep.add(m)
+            stack.extend([(a, m), (m, b)])
+    return sorted(keep)
 
 
 def _route_landmarks(

@@ -55,8 +55,8 @@ class EgoBins:
         edges = self.ring_edges_m
         if len(edges) < 2 or edges[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(edges)):
             raise ValueError("ring_edges_m must start at 0 and increase")
-        if len(edges) - 1 > 8:
-            raise ValueError("at most 8 rings")
+        if self.n_sectors * (len(edges) - 1) > 32:
+            raise ValueError("at most 32 bins (sectors x rings)")
 
     @property
     def n_rings(self) -> int:
@@ -80,7 +80,7 @@ class _FloorTable:
     origin: np.ndarray  # (2,) x, y of cell (0, 0)'s lower-left corner [m]
     shape: tuple[int, int]  # rows (y), cols (x)
     cell_index: np.ndarray  # (rows, cols) int32: row in tables, -1 outside walkable space
-    sector_masks: np.ndarray  # (n_dom, n_dirs) uint8 ring bits of the sector centred at dir
+    packed: np.ndarray  # (n_dom, n_dirs) uint32: all bins' bits for a heading bucket
     lm_xy: np.ndarray  # (n_lm + 1, 2); the last row is a far-away sentinel
     lm_type: np.ndarray  # (n_lm + 1,) int
     lm_near: np.ndarray  # (n_dom, max_landmarks) int32 indices into lm_xy
@@ -166,12 +166,11 @@ class EgoFeatures:
         b = self.bins
         idx = self._cells(t, x, y)
         ok = idx >= 0
-        hb = np.rint(h / math.radians(b.heading_step_deg)).astype(np.int64)
-        dirs = (hb[:, None] + np.arange(b.n_sectors)[None, :] * b.rays_per_sector) % b.n_dirs
-        masks = np.full((len(x), b.n_sectors), (1 << b.n_rings) - 1, dtype=np.uint8)
-        masks[ok] = t.sector_masks[idx[ok, None], dirs[ok]]
-        bits = (masks[:, :, None] >> np.arange(b.n_rings, dtype=np.uint8)) & 1
-        return bits.reshape(len(x), b.n_bins).astype(bool)
+        hb = np.rint(h / math.radians(b.heading_step_deg)).astype(np.int64) % b.n_dirs
+        packed = np.full(len(x), 0xFFFFFFFF, dtype="<u4")
+        packed[ok] = t.packed[idx[ok], hb[ok]]
+        bits = np.unpackbits(packed.view(np.uint8).reshape(-1, 4), axis=1, bitorder="little")
+        return bits[:, : b.n_bins].view(bool)
 
     def _landmarks_on(
         self, t: _FloorTable, x: np.ndarray, y: np.ndarray, h: np.ndarray
@@ -179,22 +178,26 @@ class EgoFeatures:
         b = self.bins
         n = len(x)
         out = np.zeros((n, b.n_bins, self.n_landmark_types), dtype=bool)
+        if len(t.lm_xy) == 1:
+            return out
         idx = self._cells(t, x, y)
         ok = np.nonzero(idx >= 0)[0]
-        if len(ok) == 0 or len(t.lm_xy) == 1:
+        near = t.lm_near[idx[ok]]  # (k, M), sentinel = n_lm
+        r, m = np.nonzero(near < len(t.lm_xy) - 1)
+        if len(r) == 0:
             return out
-        near = t.lm_near[idx[ok]]  # (k, M)
-        dx = t.lm_xy[near, 0] - x[ok, None]
-        dy = t.lm_xy[near, 1] - y[ok, None]
+        pose = ok[r]
+        lm = near[r, m]
+        dx = t.lm_xy[lm, 0] - x[pose]
+        dy = t.lm_xy[lm, 1] - y[pose]
         dist = np.hypot(dx, dy)
-        rel = np.arctan2(dy, dx) - h[ok, None]
+        rel = np.arctan2(dy, dx) - h[pose]
         width = 2.0 * math.pi / b.n_sectors
         sector = np.floor((rel + width / 2.0) / width).astype(np.int64) % b.n_sectors
         edges = np.asarray(b.ring_edges_m)
         ring = np.searchsorted(edges, dist, side="right") - 1
-        valid = (dist < edges[-1]) & (near < len(t.lm_xy) - 1)
-        r, m = np.nonzero(valid)
-        out[ok[r], sector[r, m] * b.n_rings + ring[r, m], t.lm_type[near[r, m]]] = True
+        keep = dist < edges[-1]
+        out[pose[keep], (sector * b.n_rings + ring)[keep], t.lm_type[lm[keep]]] = True
         return out
 
     def table(self, level: int) -> _FloorTable:
@@ -249,7 +252,11 @@ class EgoFeatures:
         sector = np.zeros_like(ray_masks)
         for o in range(-half, b.rays_per_sector - half):
             sector |= np.roll(ray_masks, -o, axis=0)
-        sector_masks = np.ascontiguousarray(sector.T)
+        # pack every sector's ring bits for each heading bucket: bit = sector * n_rings + ring
+        packed = np.zeros((n_dom, b.n_dirs), dtype="<u4")
+        for j in range(b.n_sectors):
+            rolled = np.roll(sector, -j * b.rays_per_sector, axis=0)  # [hb] -> dir hb + j*rays
+            packed |= rolled.T.astype("<u4") << np.uint32(j * b.n_rings)
         # landmarks
         lms = self.plan.landmarks_on(level)
         lm_xy = np.array([[lm.x, lm.y] for lm in lms] + [[1e12, 1e12]], dtype=float)
@@ -264,7 +271,7 @@ class EgoFeatures:
             _, nn = tree.query(centres, k=k, distance_upper_bound=r_max + res)
             nn = np.asarray(nn).reshape(n_dom, k)
             lm_near[:, :k] = np.where(nn >= len(lms), len(lms), nn)
-        return _FloorTable(origin, (rows, cols), cell_index, sector_masks, lm_xy, lm_type, lm_near)
+        return _FloorTable(origin, (rows, cols), cell_index, packed, lm_xy, lm_type, lm_near)
 
 
 def _as_batch(
@@ -279,8 +286,11 @@ def _as_batch(
     return xa, ya, ha, fa
 
 
-def _by_floor(f: np.ndarray) -> list[tuple[int, np.ndarray]]:
+def _by_floor(f: np.ndarray) -> list[tuple[int, np.ndarray | slice]]:
+    """Poses grouped by floor: (floor, selection); a whole one-floor batch is one slice."""
+    if len(f) == 0:
+        return []
+    if f[0] == f[-1] and (f == f[0]).all():
+        return [(int(f[0]), slice(None))]
     levels = np.unique(f)
-    if len(levels) == 1:
-        return [(int(levels[0]), np.arange(len(f)))]
     return [(int(lv), np.nonzero(f == lv)[0]) for lv in levels]
