@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import networkx as nx
@@ -180,3 +181,20 @@ def test_disconnected_graph_is_refused() -> None:
             [("a", 0, 0, 1), ("b", 10, 0, 1), ("c", 0, 20, 1), ("d", 10, 20, 1)],
             [("a", "b"), ("c", "d")],
         )
+
+
+def test_astar_agrees_with_dijkstra_on_the_cmu_map(cmu_dir: object) -> None:
+    from pingnav.building.hulop import load_hulop
+
+    plan = load_hulop(cmu_dir)  # type: ignore[arg-type]
+    graph = CorridorGraph(plan)
+    ids = sorted(plan.nodes)
+    rng = np.random.default_rng(11)
+    crossed = 0
+    for _ in range(30):
+        a, b = (str(v) for v in rng.choice(ids, size=2, replace=False))
+        path = graph.shortest_path(a, b)
+        cost = sum(graph.graph.edges[u, v]["cost"] for u, v in itertools.pairwise(path.nodes))
+        assert cost == pytest.approx(nx.dijkstra_path_length(graph.graph, a, b, weight="cost"))
+        crossed += plan.nodes[a].floor != plan.nodes[b].floor
+    assert crossed > 10

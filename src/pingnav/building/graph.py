@@ -30,6 +30,8 @@ default avoids stairs and escalators); these costs make A* prefer an elevator un
 is far out of the way. Used only for choosing a route; reported lengths are walking
 lengths."""
 
+_MIN_FLOOR_COST = min(FLOOR_CHANGE_COST_M.values())
+
 SNAP_TOLERANCE_M = 0.5
 """A point end may lie this far outside free space (localization noise) and still snap."""
 
@@ -90,13 +92,14 @@ class CorridorGraph:
             a, b = plan.nodes[lk.start], plan.nodes[lk.end]
             cost = max(lk.length_m, math.hypot(a.x - b.x, a.y - b.y))
             if a.floor != b.floor:
-                cost += FLOOR_CHANGE_COST_M.get(lk.kind, 10.0) * abs(a.floor - b.floor)
+                cost += FLOOR_CHANGE_COST_M.get(lk.kind, _MIN_FLOOR_COST) * abs(a.floor - b.floor)
             # keep the cheapest of parallel links
             if g.has_edge(lk.start, lk.end) and g.edges[lk.start, lk.end]["cost"] <= cost:
                 continue
             g.add_edge(lk.start, lk.end, link=lk.id, cost=cost)
         self.graph = g
         self._pos = {n.id: (n.x, n.y) for n in plan.nodes.values()}
+        self._floor = {n.id: n.floor for n in plan.nodes.values()}
         self._trees: dict[int, tuple[shapely.STRtree, list[Link]]] = {}
         for level in plan.floors:
             links = [
@@ -197,11 +200,16 @@ class CorridorGraph:
                 extra[(src, dst)] = (length, piece, lk.id)
                 extra[(dst, src)] = (length, tuple(reversed(piece)), lk.id)
             pos = self._pos
+            floor_of = self._floor
             gx, gy = pos[dst]
+            gf = b.floor
+            per_floor = _MIN_FLOOR_COST
 
             def heuristic(u: str, _v: str) -> float:
+                # straight-line distance plus the cheapest floor changes still to make:
+                # a lower bound of the remaining cost, so A* stays optimal
                 ux, uy = pos[u]
-                return math.hypot(ux - gx, uy - gy)
+                return math.hypot(ux - gx, uy - gy) + per_floor * abs(floor_of[u] - gf)
 
             try:
                 nodes = nx.astar_path(g, src, dst, heuristic=heuristic, weight="cost")
@@ -212,6 +220,7 @@ class CorridorGraph:
             for n in added:
                 g.remove_node(n)
                 del self._pos[n]
+                del self._floor[n]
 
     def _attach(
         self,
@@ -227,6 +236,7 @@ class CorridorGraph:
         g = self.graph
         g.add_node(name, x=end.x, y=end.y, floor=end.floor)
         self._pos[name] = (end.x, end.y)
+        self._floor[name] = end.floor
         added.append(name)
         geo_len = LineString(lk.coords).length
         to_start = _sub_line(lk.coords, end.along_m, 0.0)

@@ -409,27 +409,33 @@ def _route_landmarks(
     cum: np.ndarray,
     options: RouteOptions,
 ) -> list[NearbyLandmark]:
+    """Landmarks within reach of the route: their nearest segment, distance along, side."""
     out: list[NearbyLandmark] = []
     reach = options.landmark_reach_m
-    for lm in plan.landmarks:
-        best: tuple[float, float, float] | None = None  # (dist, s, side)
-        for i in range(len(points) - 1):
-            if floors[i] != lm.floor or floors[i + 1] != lm.floor:
-                continue
-            a, b = points[i], points[i + 1]
-            d = b - a
-            seg2 = float(d @ d)
-            if seg2 < 1e-12:
-                continue
-            rel = np.array([lm.x, lm.y]) - a
-            t = float(np.clip((rel @ d) / seg2, 0.0, 1.0))
-            foot = a + t * d
-            dist = float(np.hypot(*(np.array([lm.x, lm.y]) - foot)))
-            if dist <= reach and (best is None or dist < best[0]):
-                side = float(d[0] * rel[1] - d[1] * rel[0]) / math.sqrt(seg2)
-                best = (dist, float(cum[i] + t * (cum[i + 1] - cum[i])), side)
-        if best is not None:
-            out.append(NearbyLandmark(lm, best[1], best[2]))
+    same = (floors[:-1] == floors[1:]) & (np.hypot(*np.diff(points, axis=0).T) > 1e-9)
+    for level in np.unique(floors).tolist():
+        segs = np.nonzero(same & (floors[:-1] == level))[0]
+        lms = plan.landmarks_on(int(level))
+        if len(segs) == 0 or not lms:
+            continue
+        a = points[segs]  # S x 2
+        d = points[segs + 1] - a
+        seg2 = np.einsum("ij,ij->i", d, d)
+        lxy = np.array([[lm.x, lm.y] for lm in lms])  # L x 2
+        rel = lxy[:, None, :] - a[None, :, :]  # L x S x 2
+        t = np.clip(np.einsum("lsk,sk->ls", rel, d) / seg2, 0.0, 1.0)
+        foot = a[None] + t[..., None] * d[None]
+        dist = np.hypot(*(lxy[:, None, :] - foot).transpose(2, 0, 1))
+        best = np.argmin(dist, axis=1)
+        rows = np.arange(len(lms))
+        for k in np.nonzero(dist[rows, best] <= reach)[0].tolist():
+            s_i = int(segs[best[k]])
+            tk = float(t[k, best[k]])
+            r = rel[k, best[k]]
+            dk = d[best[k]]
+            side = float(dk[0] * r[1] - dk[1] * r[0]) / math.sqrt(float(seg2[best[k]]))
+            along = float(cum[s_i] + tk * (cum[s_i + 1] - cum[s_i]))
+            out.append(NearbyLandmark(lms[k], along, side))
     out.sort(key=lambda nl: (nl.at_m, nl.landmark.id))
     return out
 
@@ -490,12 +496,12 @@ def describe(route: Route) -> list[str]:
     for at, length, phrase in events:
         gap = at - s
         if gap >= 1.0:
-            lines.append(f"Proceed {_round_distance(gap)} meters, and {phrase}.")
+            lines.append(f"Proceed {spoken_distance(gap)} meters, and {phrase}.")
         else:
             lines.append(phrase[0].upper() + phrase[1:] + ".")
         s = at + length
     rest = route.length_m - s
-    lines.append(f"Proceed {_round_distance(max(rest, 0.0))} meters to the destination.")
+    lines.append(f"Proceed {spoken_distance(max(rest, 0.0))} meters to the destination.")
     return lines
 
 
@@ -510,7 +516,7 @@ def _turn_phrase(t: Turn) -> str:
     }[t.kind]
 
 
-def _round_distance(d_m: float) -> int:
+def spoken_distance(d_m: float) -> int:
     """NavCog's rounding: above 50 m down to tens, above 10 m down to fives, else metres."""
     if d_m > 50:
         return int(d_m // 10 * 10)
