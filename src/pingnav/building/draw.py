@@ -61,16 +61,14 @@ def draw_plan(
         handles.append(
             plt.Line2D([], [], color="red", lw=2.5, label=f"route ({route.length_m:.0f} m)")
         )
+    ncol = max(1, min(len(handles), 3 * cols + 1))
+    legend_rows = math.ceil(len(handles) / ncol) if handles else 0
+    height_in = 5.5 * rows
+    bottom = min(0.4, (0.25 + 0.22 * legend_rows) / height_in)
     if handles:
-        fig.legend(
-            handles=handles,
-            loc="lower center",
-            ncol=min(len(handles), 7),
-            fontsize=8,
-            frameon=False,
-        )
+        fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     fig.suptitle(title or f"{plan.name}: {n} floor(s)")
-    fig.tight_layout(rect=(0, 0.06, 1, 0.96))
+    fig.tight_layout(rect=(0, bottom, 1, 0.96))
     return fig
 
 
