@@ -1,0 +1,1 @@
+"""Trajectory datasets: the schema, importers of real data, the simulated cohort."""
