@@ -159,8 +159,10 @@ def samples_frame(
         a = np.full((n, 4), np.nan) if arr is None else np.asarray(arr, dtype=float).reshape(n, 4)
         for k, c in enumerate(POSE_COLUMNS):
             if c == "floor":
-                data[f"{prefix}_floor"] = pd.array(
-                    [None if math.isnan(v) else round(v) for v in a[:, k]], dtype="Int64"
+                col = a[:, k]
+                mask = np.isnan(col)
+                data[f"{prefix}_floor"] = pd.arrays.IntegerArray(
+                    np.where(mask, 0, np.rint(np.nan_to_num(col))).astype(np.int64), mask
                 )
             else:
                 data[f"{prefix}_{c}"] = a[:, k]
@@ -171,6 +173,9 @@ def instructions_frame(
     events: Iterable[tuple[float, float, Instruction]], walk_id: str
 ) -> pd.DataFrame:
     """An instruction table from (onset_s, end_s, Instruction) events."""
+    events = list(events)
+    if not events:
+        return _EMPTY_INSTRUCTIONS.copy()
     rows = [
         {
             "walk_id": walk_id,
@@ -188,6 +193,20 @@ def instructions_frame(
     df["floor"] = pd.array(df["floor"].tolist(), dtype="Int64")
     df["amount"] = df["amount"].astype(float)
     return df
+
+
+_EMPTY_INSTRUCTIONS = pd.DataFrame(
+    {
+        "walk_id": pd.Series([], dtype=object),
+        "onset_s": pd.Series([], dtype=float),
+        "end_s": pd.Series([], dtype=float),
+        "type": pd.Series([], dtype=object),
+        "direction": pd.Series([], dtype=object),
+        "amount": pd.Series([], dtype=float),
+        "text": pd.Series([], dtype=object),
+        "floor": pd.Series([], dtype="Int64"),
+    }
+)
 
 
 # ---------------------------------------------------------------------------- save / load
