@@ -238,6 +238,86 @@ def route(
         click.echo(f"  {line}")
 
 
+# ---------------------------------------------------------------------------- data
+@cli.group()
+def data() -> None:
+    """Trajectory datasets: import real data into pingnav's dataset format."""
+
+
+@data.command("import")
+@click.argument("kind", type=click.Choice(["ethucy", "csv"]))
+@click.argument("src", type=click.Path(path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Dataset folder to write.",
+)
+@click.option("--files", help="ethucy: comma-separated file stems (default: every .txt in SRC).")
+@click.option(
+    "--columns",
+    default="t,person,x,y",
+    show_default=True,
+    help="csv: the columns in order (t, person, x, y, heading, floor, - to skip).",
+)
+@click.option("--delimiter", default=",", show_default=True, help="csv: field delimiter.")
+@click.option(
+    "--units",
+    default="m",
+    show_default=True,
+    type=click.Choice(["m", "cm", "mm", "ft"]),
+    help="csv: position unit.",
+)
+@click.option(
+    "--time-units",
+    default="s",
+    show_default=True,
+    type=click.Choice(["s", "ms"]),
+    help="csv: time unit.",
+)
+@click.option(
+    "--heading-units",
+    default="rad",
+    show_default=True,
+    type=click.Choice(["rad", "deg"]),
+    help="csv: heading unit.",
+)
+def data_import(
+    kind: str,
+    src: Path,
+    out: Path,
+    files: str | None,
+    columns: str,
+    delimiter: str,
+    units: str,
+    time_units: str,
+    heading_units: str,
+) -> None:
+    """Import SRC, a dataset of KIND, into the dataset folder OUT.
+
+    \b
+    ethucy: a folder of ETH/UCY 4-column files (frame, pedestrian, x, y), one user
+            per track, the standard leave-one-scene-out splits kept.
+    csv:    a table of timestamped positions, one walk per person.
+    """
+    from pingnav.data.importers import import_csv, import_ethucy
+    from pingnav.data.schema import save_dataset
+
+    if kind == "ethucy":
+        ds = import_ethucy(src, [f.strip() for f in files.split(",")] if files else None)
+    else:
+        ds = import_csv(
+            src,
+            columns=[c.strip() for c in columns.split(",")],
+            delimiter=delimiter,
+            units=units,
+            time_units=time_units,
+            heading_units=heading_units,
+        )
+    save_dataset(ds, out)
+    click.echo(f"wrote {out}: {len(ds.users)} users, {len(ds.walks)} walks, {ds.n_samples} samples")
+
+
 def _floors(floors: tuple[int, ...]) -> str:
     return " -> ".join(map(str, floors))
 
