@@ -1,0 +1,823 @@
+"""NavCog3's fixed rule policy: the static baseline of the paper.
+
+The rules and numbers are those of ``navcog3-rules.md`` (NavCog3's ``NavNavigator.m``);
+every number is a field of :class:`NavCogConfig`. At each localization update the policy
+projects the estimate onto the route (:class:`~pingnav.planning.base.RouteTracker`) and
+walks a small state machine over the route's steps (legs to walk, floor changes to ride):
+
+- start of a leg (route start, after a ride, after a re-route): a heading error over
+  ``change_heading_deg`` asks for a turn first ("turn around" over ``turn_around_deg``,
+  "turn left/right" over ``turn_side_deg``, else "bear left/right" as a slight turn), and
+  the leg starts once the error is under ``adjust_heading_margin_deg`` (a heading-reached
+  vibration);
+- "Proceed N meters[, and <turn>]" (``<destination> is in N meters`` on the last leg);
+- the countdown "N meters" at marks ``floor((d - 7) / 15) * 15``, spoken when the
+  remaining distance d falls below mark + 2 and the mark is above 2;
+- "Approaching" when d < min(6 + max((v - 1) * 2, 0), L / 2) and the heading error is
+  under 45 deg (3 m on escalator/stair legs; none on legs shorter than 6 m);
+- the turn command when d < max(min(2 v, L / 4), 0.6) (2 m on escalator/stair legs): a
+  turn-onset vibration and the turn's speech; the next leg starts when the heading error
+  to it is under 20 deg (a heading-reached vibration);
+- at a floor change the same distance triggers "Take the elevator to floor N"; the next
+  leg starts when the estimate appears on floor N;
+- points of interest, landmarks and obstacles within 4 m ahead on the leg, at most once
+  per 20 s each; veering corrections; wrong-way detection; re-routing when off the route;
+- arrival within ``arrival_distance_m`` of the goal along the route: "You have arrived"
+  and :attr:`NavCogPolicy.done`.
+
+As in NavCog, an update raises at most one of these events (checked in the order: heading
+request or turn awaited, proceed, wrong way, arrival / turn / floor change, approaching,
+countdown, landmarks, veering); "approaching" is not given on the last leg (the
+destination's distance and the arrival message cover it).
+
+Speech never overlaps: while an utterance plays (``obs.speaking``, or the policy's own
+estimate of when its last utterance ends, by :meth:`Instruction.duration_s`) only
+vibrations are emitted. Speech that comes up meanwhile waits in a short queue ordered by
+priority (:attr:`NavCogPolicy.queue_size` messages; lower ones beyond it are dropped, as
+are repeats of what is already waiting); low-priority messages (approaching, countdown,
+landmarks, veering) go stale after ``stale_after_s``, and every
+waiting message is dropped when the navigation step it belongs to is over (a turn made, a
+floor reached, a re-route). Priorities, high to low: arrival, re-route notice, turn /
+floor change, heading request, proceed, approaching, countdown, veering, landmarks. A
+landmark counts as announced only once it is actually spoken.
+
+The policy is deterministic: no randomness, and its state depends only on the
+observations since :meth:`NavCogPolicy.reset`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from shapely.geometry import LineString
+
+from pingnav.building.graph import CorridorGraph, Endpoint
+from pingnav.building.model import FloorPlan, LandmarkType, LinkKind
+from pingnav.building.route import FloorChange, Route, plan_route, wrap_angle
+from pingnav.errors import NoRoute, RouteError
+from pingnav.mdp.actions import Direction, Instruction, InstructionType
+from pingnav.mdp.state import Pose
+from pingnav.planning.base import Leg, Observation, RouteTracker, TrackPoint
+
+__all__ = ["DEFAULT_CONFIG", "NavCogConfig", "NavCogPolicy"]
+
+_RAD = math.pi / 180.0
+
+# priorities of speech (higher wins the single waiting slot)
+_P_ARRIVAL = 9
+_P_REROUTE = 8
+_P_ACTION = 7
+_P_HEADING = 6
+_P_PROCEED = 5
+_P_APPROACHING = 4
+_P_COUNTDOWN = 3
+_P_VEER = 2
+_P_POI = 1
+_STALE_BELOW = _P_PROCEED
+"""Messages of lower priority than this go stale while waiting."""
+
+_VIB_ONSET = Instruction(InstructionType.VIBRATE_TURN_ONSET)
+_VIB_REACHED = Instruction(InstructionType.VIBRATE_HEADING_REACHED)
+
+_NEAR_END_OK = frozenset(
+    {LandmarkType.DOOR, LandmarkType.RAMP, LandmarkType.TACTILE_PAVING, LandmarkType.PILLAR}
+)
+"""Landmark types announced even near a leg's end (NavCog: doors, ramps, braille blocks,
+obstacles); others there are left to the turn or arrival message."""
+
+
+@dataclass(frozen=True)
+class NavCogConfig:
+    """NavCog3's constants (distances in metres, angles in degrees, times in seconds)."""
+
+    approaching_distance_m: float = 6.0
+    """APPROACHING_DISTANCE_THRESHOLD: "approaching" this far before a leg's end."""
+    approaching_speed_gain_s: float = 2.0
+    """The approaching distance grows by this many seconds of walking above 1 m/s."""
+    approaching_heading_deg: float = 45.0
+    """"Approaching" only with a heading error under this."""
+    approached_distance_m: float = 2.0
+    """APPROACHED_DISTANCE_THRESHOLD: countdown margin and smallest countdown mark."""
+    turn_lead_s: float = 2.0
+    """The turn command comes this many seconds of walking before the turn (2 v)."""
+    min_turn_distance_m: float = 0.6
+    """The turn command comes at least this close to the turn."""
+    no_approaching_distance_m: float = 6.0
+    """NO_APPROACHING_DISTANCE_THRESHOLD: legs shorter than this get no "approaching"."""
+    connector_approaching_m: float = 3.0
+    """Approaching distance on escalator and stair legs."""
+    connector_turn_m: float = 2.0
+    """Turn-command distance on escalator and stair legs."""
+    countdown_skip_m: float = 7.0
+    """PREVENT_REMAINING_DISTANCE_EVENT_FOR_FIRST_N_METERS."""
+    countdown_interval_m: float = 15.0
+    """REMAINING_DISTANCE_INTERVAL: countdown step."""
+    no_andturn_distance_m: float = 4.0
+    """NO_ANDTURN_DISTANCE_THRESHOLD: ", and <turn>" only when the distance is above this."""
+    max_andturn_distance_m: float = 50.0
+    """... and below this."""
+    ignore_first_leg_m: float = 3.0
+    """IGNORE_FIRST_LINK_LENGTH_THRESHOLD: a first leg shorter than this that ends in a turn
+    is not announced; guidance starts with the next leg (from a re-route's snapped start)."""
+    poi_announce_distance_m: float = 4.0
+    """POI_ANNOUNCE_DISTANCE: landmarks and obstacles this far ahead are announced."""
+    poi_announce_interval_s: float = 20.0
+    """POI_ANNOUNCE_MIN_INTERVAL: between announcements of one landmark."""
+    poi_side_deg: float = 30.0
+    """Landmarks beyond this bearing from the walker's heading are left/right."""
+    obstacle_reach_m: float = 2.5
+    """Obstacles within this distance of a leg are announced on it."""
+    change_heading_deg: float = 30.0
+    """CHANGE_HEADING_THRESHOLD: heading error asking for a turn at a leg's start."""
+    turn_side_deg: float = 67.5
+    """Heading errors above this ask for "turn left/right", below it "bear left/right"."""
+    turn_around_deg: float = 135.0
+    """Heading errors above this ask for "turn around"."""
+    adjust_heading_margin_deg: float = 20.0
+    """ADJUST_HEADING_MARGIN: heading error under which a turn counts as done."""
+    off_route_m: float = 6.0
+    """OFF_ROUTE_THRESHOLD: a leg starts ("proceed") only this close to the route."""
+    reroute_m: float = 6.0
+    """REROUTE_DISTANCE_THRESHOLD: farther than this from the route re-plans from the
+    estimate."""
+    reroute_delay_s: float = 1.0
+    """The estimate must stay that far for this long before re-planning (a filter of
+    single-update localization jumps; NavCog waits 10 s)."""
+    off_route_interval_s: float = 10.0
+    """OFF_ROUTE_ANNOUNCE_MIN_INTERVAL: between re-plans."""
+    announce_reroute: bool = True
+    """Say "Rerouting" (an information message) on re-planning."""
+    back_detection_m: float = 5.0
+    """BACK_DETECTION_THRESHOLD: walking back this far along the route is the wrong way."""
+    back_detection_heading_deg: float = 120.0
+    """BACK_DETECTION_HEADING_THRESHOLD: ... when heading more than this off the route."""
+    repeat_action_s: float = 15.0
+    """REPEAT_ACTION_TIME_INTERVAL: a turn or heading request not yet followed is repeated
+    after this long."""
+    skip_turn_after_m: float = 3.0
+    """A turn counts as done, without the heading-reached vibration, once the estimate has
+    gone this far along the next leg (heading estimates may never come within 20 deg)."""
+    veer_width_m: float = 3.0
+    """Corridor width of the veering rule."""
+    veer_narrow_width_m: float = 1.0
+    """... on links narrower than ``veer_narrow_link_m``."""
+    veer_narrow_link_m: float = 2.0
+    """Links narrower than this use ``veer_narrow_width_m``."""
+    veer_offset_ratio: float = 1.0
+    """Veering when |lateral offset| / width grows past this."""
+    veer_heading_min_deg: float = 20.0
+    """... and the heading error (pointing away from the route) is at least this ..."""
+    veer_heading_max_deg: float = 60.0
+    """... and at most this."""
+    veer_interval_s: float = 5.0
+    """At most one veering correction this often."""
+    veer_amount_max_deg: float = 30.0
+    """Amount of the correction: the heading error, capped at this."""
+    speed_window: int = 30
+    """Walking speed: net displacement over this many updates, divided by their time."""
+    max_speed_mps: float = 2.0
+    """Walking speed cap."""
+    min_speed_mps: float = 0.2
+    """Speeds below this count as standing (0)."""
+    arrival_distance_m: float = 2.0
+    """Arrival within this distance of the goal along the route."""
+    stale_after_s: float = 3.0
+    """Low-priority speech waiting longer than this is dropped."""
+
+
+DEFAULT_CONFIG = NavCogConfig()
+
+
+class _Event:
+    """A speech instruction waiting for its turn."""
+
+    __slots__ = ("expires_s", "gen", "instr", "key", "priority")
+
+    def __init__(
+        self, priority: int, instr: Instruction, expires_s: float, gen: int, key: str
+    ) -> None:
+        self.priority = priority
+        self.instr = instr
+        self.expires_s = expires_s
+        self.gen = gen
+        self.key = key
+
+
+@dataclass(frozen=True)
+class _Item:
+    """A landmark or obstacle to announce on a leg."""
+
+    at_m: float
+    x: float
+    y: float
+    key: str
+    type: InstructionType
+    subject: str
+    near_end_ok: bool
+
+
+class NavCogPolicy:
+    """NavCog3's rule policy (see the module docstring); implements
+    :class:`~pingnav.planning.base.Policy`.
+
+    After :meth:`reset`, call :meth:`act` at every localization update (about 10 Hz).
+    :attr:`done` turns true when "You have arrived" is emitted; :attr:`route` is the route
+    followed (a new one after each re-route, :attr:`reroutes` counts them).
+    """
+
+    name = "navcog"
+    queue_size = 3
+    """Speech messages that may wait while an utterance plays (more are dropped)."""
+
+    def __init__(self, config: NavCogConfig = DEFAULT_CONFIG) -> None:
+        self.config = config
+        self._plan: FloorPlan | None = None
+        self._route: Route | None = None
+        self._graph: CorridorGraph | None = None
+        self._speeds: deque[tuple[float, float, float, int]] = deque(
+            maxlen=max(int(config.speed_window), 1) + 1
+        )
+        self._step_i = -1
+        self.done = False
+        """True once "You have arrived" has been emitted."""
+        self.reroutes = 0
+        """Re-routes since :meth:`reset`."""
+        self.speed_mps = 0.0
+        """The walking speed estimate of the last update [m/s]."""
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def route(self) -> Route:
+        """The route being followed."""
+        if self._route is None:
+            raise RuntimeError("NavCogPolicy.reset(route, plan) was not called")
+        return self._route
+
+    @property
+    def tracker(self) -> RouteTracker:
+        """The route tracker of the route being followed."""
+        if self._route is None:
+            raise RuntimeError("NavCogPolicy.reset(route, plan) was not called")
+        return self._tracker
+
+    @property
+    def step_index(self) -> int:
+        """Index of the current step in ``tracker.steps`` (-1 before the first update)."""
+        return self._step_i
+
+    def reset(self, route: Route, plan: FloorPlan) -> None:
+        """Start guiding along ``route``; the goal is kept across re-routes."""
+        self._plan = plan
+        self._graph = None
+        self._goal: Endpoint = route.goal
+        self._dest_name = _destination_name(plan, route)
+        self._poi_last: dict[str, float] = {}
+        """Per landmark key: when it was last announced [s]."""
+        self._poi_near: set[str] = set()
+        """Landmarks announced and not left since (farther than the announce distance)."""
+        self._speeds.clear()
+        self._speech_end = -math.inf
+        self._queue: list[_Event] = []
+        self._veer_last = -math.inf
+        self._last_reroute = -math.inf
+        self._off_since: float | None = None
+        self._gen = 0
+        self.done = False
+        self.reroutes = 0
+        self.speed_mps = 0.0
+        self._arrival_queued = False
+        self._load(route)
+
+    def act(self, obs: Observation) -> list[Instruction]:
+        """Instructions to start at this update, in order (vibrations first)."""
+        if self.done or self._route is None:
+            return []
+        out: list[Instruction] = []
+        events: list[_Event] = []
+        t = obs.t_s
+        e = obs.estimate
+        v = self._update_speed(t, e)
+        if not self._arrival_queued:
+            tp = self._tracker.update(e)
+            if self._step_i < 0:
+                self._start(t, e, tp, out, events)
+            else:
+                self._update_step(t, e, tp, v, out, events)
+        return self._emit(t, obs.speaking, out, events)
+
+    # ------------------------------------------------------------------ route set-up
+    def _load(self, route: Route) -> None:
+        assert self._plan is not None
+        self._route = route
+        self._tracker = RouteTracker(route, self._plan, back_leg_m=self.config.back_detection_m)
+        self._steps = self._tracker.steps
+        self._items = _route_items(self._plan, route, self._tracker, self.config)
+        self._step_i = -1
+        self._new_step_state()
+
+    def _new_step_state(self) -> None:
+        self._gen += 1
+        self._activated = False
+        self._approached = False
+        self._mark = 0.0
+        self._waiting_turn = False
+        self._bearing = False
+        self._check_heading = False
+        self._cmd: Instruction | None = None
+        self._cmd_vibrate = False
+        self._cmd_t = -math.inf
+        self._max_s = -math.inf
+
+    def _start(
+        self, t: float, e: Pose, tp: TrackPoint, out: list[Instruction], ev: list[_Event]
+    ) -> None:
+        first = 0
+        steps = self._steps
+        if (
+            len(steps) > 1
+            and isinstance(steps[0], Leg)
+            and isinstance(steps[1], Leg)
+            and steps[0].turn is not None
+            and steps[0].length_m < self.config.ignore_first_leg_m
+        ):
+            first = 1
+        self._enter(first, t, e, tp, out, ev, after_turn=False)
+
+    def _enter(
+        self,
+        i: int,
+        t: float,
+        e: Pose,
+        tp: TrackPoint,
+        out: list[Instruction],
+        ev: list[_Event],
+        *,
+        after_turn: bool,
+    ) -> None:
+        """Begin step ``i``: announce a ride, or start a leg (checking the heading first
+        unless the leg follows a completed turn)."""
+        self._step_i = i
+        self._new_step_state()
+        if i >= len(self._steps):
+            self._arrive(t, ev)
+            return
+        step = self._steps[i]
+        if isinstance(step, FloorChange):
+            to = step.to_floor
+            subject = (
+                "" if step.via is LinkKind.ELEVATOR else f"Take the {step.via.value} to floor {to}"
+            )
+            self._say(
+                ev,
+                t,
+                _P_ACTION,
+                Instruction(InstructionType.INFORMATION, subject=subject, floor=to),
+            )
+            return
+        if after_turn:
+            self._activate(step, t, tp, ev)
+        else:
+            self._check_heading = True
+            self._walk(step, t, e, tp, 0.0, out, ev)
+
+    # ------------------------------------------------------------------ per update
+    def _update_step(
+        self,
+        t: float,
+        e: Pose,
+        tp: TrackPoint,
+        v: float,
+        out: list[Instruction],
+        ev: list[_Event],
+    ) -> None:
+        step = self._steps[self._step_i] if self._step_i < len(self._steps) else None
+        if step is None:
+            self._arrive(t, ev)
+        elif isinstance(step, FloorChange):
+            self._ride(step, t, e, tp, out, ev)
+        else:
+            self._walk(step, t, e, tp, v, out, ev)
+
+    def _ride(
+        self,
+        fc: FloorChange,
+        t: float,
+        e: Pose,
+        tp: TrackPoint,
+        out: list[Instruction],
+        ev: list[_Event],
+    ) -> None:
+        if e.floor == fc.to_floor:
+            self._enter(self._step_i + 1, t, e, tp, out, ev, after_turn=False)
+        elif e.floor == fc.from_floor and tp.distance_m > self.config.reroute_m:
+            self._off_route(t, e, out, ev)
+        else:  # waiting for the ride, or riding past other floors
+            self._off_since = None
+
+    def _walk(
+        self,
+        leg: Leg,
+        t: float,
+        e: Pose,
+        tp: TrackPoint,
+        v: float,
+        out: list[Instruction],
+        ev: list[_Event],
+    ) -> None:
+        c = self.config
+        if not tp.on_route_floor or e.floor != leg.floor or tp.distance_m > c.reroute_m:
+            self._off_route(t, e, out, ev)
+            return
+        self._off_since = None
+        s = tp.s_m
+        d = leg.end_m - s
+        if tp.leg == leg.index:
+            err = tp.heading_error_rad
+        else:
+            h = leg.heading_start_rad if tp.leg < leg.index else leg.heading_end_rad
+            err = wrap_angle(e.heading_rad - h)
+        abs_err = abs(err) / _RAD
+        if self._check_heading:
+            self._check_heading = False
+            if abs_err > c.change_heading_deg:
+                self._request_heading(err, t, ev)
+                return
+            self._activate(leg, t, tp, ev)
+            return
+        if self._bearing:
+            if abs_err < c.adjust_heading_margin_deg:
+                out.append(_VIB_REACHED)
+                self._bearing = False
+                self._cmd = None
+                self._activate(leg, t, tp, ev)
+            else:
+                self._repeat(t, out, ev)
+            return
+        if self._waiting_turn:
+            nh = leg.next_heading_rad if leg.next_heading_rad is not None else tp.route_heading_rad
+            if abs(wrap_angle(e.heading_rad - nh)) / _RAD < c.adjust_heading_margin_deg:
+                out.append(_VIB_REACHED)
+                self._enter(self._step_i + 1, t, e, tp, out, ev, after_turn=True)
+            elif (
+                s >= leg.end_m + c.skip_turn_after_m
+                and tp.leg > leg.index
+                and abs(tp.heading_error_rad) / _RAD < c.approaching_heading_deg
+            ):
+                self._enter(self._step_i + 1, t, e, tp, out, ev, after_turn=True)
+            else:
+                self._repeat(t, out, ev)
+            return
+        if not self._activated:
+            if tp.distance_m < c.off_route_m:
+                self._activate(leg, t, tp, ev)
+            return
+        if s > self._max_s:
+            self._max_s = s
+        # walking the wrong way
+        if self._max_s - s > c.back_detection_m and abs_err > c.back_detection_heading_deg:
+            self._request_heading(err, t, ev)
+            return
+        length = leg.length_m
+        if leg.is_last:
+            if d < c.arrival_distance_m:
+                self._arrive(t, ev)
+                return
+        else:
+            if leg.on_connector:
+                turn_at = c.connector_turn_m
+            else:
+                turn_at = max(min(c.turn_lead_s * v, length / 4.0), c.min_turn_distance_m)
+            if d < turn_at:
+                self._approached = True
+                self._mark = 0.0
+                if leg.turn is None:  # a floor change (or, defensively, nothing) follows
+                    self._enter(self._step_i + 1, t, e, tp, out, ev, after_turn=True)
+                    return
+                out.append(_VIB_ONSET)
+                cmd = Instruction.turn(leg.turn.angle_deg, style="navcog")
+                self._waiting_turn = True
+                self._cmd, self._cmd_vibrate, self._cmd_t = cmd, True, t
+                self._say(ev, t, _P_ACTION, cmd)
+                return
+            if not self._approached and length >= c.no_approaching_distance_m:
+                if leg.on_connector:
+                    approach_at = c.connector_approaching_m
+                else:
+                    extra = max((v - 1.0) * c.approaching_speed_gain_s, 0.0)
+                    approach_at = min(c.approaching_distance_m + extra, length / 2.0)
+                if d < approach_at and abs_err < c.approaching_heading_deg:
+                    self._approached = True
+                    turn = leg.turn
+                    direction = (
+                        Direction.NONE
+                        if turn is None
+                        else (Direction.LEFT if turn.angle_deg > 0 else Direction.RIGHT)
+                    )
+                    self._say(
+                        ev, t, _P_APPROACHING, Instruction(InstructionType.APPROACHING, direction)
+                    )
+                    return
+        # countdown
+        if self._mark > c.approached_distance_m and d < self._mark + c.approached_distance_m:
+            self._say(
+                ev,
+                t,
+                _P_COUNTDOWN,
+                Instruction(InstructionType.FORWARD, Direction.AHEAD, self._mark),
+            )
+            self._mark = self._next_mark(d)
+            return
+        if self._announce(leg, t, e, s, ev):
+            return
+        self._veer(t, tp, out, ev)
+
+    # ------------------------------------------------------------------ rules
+    def _next_mark(self, d: float) -> float:
+        c = self.config
+        return (
+            math.floor((d - c.countdown_skip_m) / c.countdown_interval_m) * c.countdown_interval_m
+        )
+
+    def _activate(self, leg: Leg, t: float, tp: TrackPoint, ev: list[_Event]) -> None:
+        """Start walking ``leg``: "Proceed N meters[, and <turn>]" (or the destination's
+        distance on the last leg) and the first countdown mark."""
+        c = self.config
+        self._activated = True
+        s = max(tp.s_m, leg.start_m) if tp.on_route_floor else leg.start_m
+        d = max(leg.end_m - s, 0.0)
+        if leg.is_last:
+            instr = Instruction(InstructionType.POI_DISTANCE, amount=d, subject=self._dest_name)
+        else:
+            then = None
+            if leg.turn is not None and c.no_andturn_distance_m < d < c.max_andturn_distance_m:
+                then = Instruction.turn(leg.turn.angle_deg, style="navcog")
+            instr = Instruction(InstructionType.FORWARD, Direction.AHEAD, d, then=then)
+        self._say(ev, t, _P_PROCEED, instr)
+        self._mark = self._next_mark(d)
+        self._max_s = s
+
+    def _request_heading(self, err: float, t: float, ev: list[_Event]) -> None:
+        """Ask for a turn towards the route's heading (``err`` = estimate - route, rad)."""
+        c = self.config
+        a = abs(err) / _RAD
+        direction = Direction.RIGHT if err > 0 else Direction.LEFT
+        if a > c.turn_around_deg:
+            cmd = Instruction(InstructionType.TURN, direction, 180.0)
+        elif a > c.turn_side_deg:
+            cmd = Instruction(InstructionType.TURN, direction, 90.0)
+        else:
+            cmd = Instruction(InstructionType.SLIGHT_TURN, direction, a)
+        self._bearing = True
+        self._cmd, self._cmd_vibrate, self._cmd_t = cmd, False, t
+        self._say(ev, t, _P_HEADING, cmd)
+
+    def _repeat(self, t: float, out: list[Instruction], ev: list[_Event]) -> None:
+        if self._cmd is not None and t - self._cmd_t >= self.config.repeat_action_s:
+            if self._cmd_vibrate:
+                out.append(_VIB_ONSET)
+            self._cmd_t = t
+            self._say(ev, t, _P_ACTION if self._cmd_vibrate else _P_HEADING, self._cmd)
+
+    def _arrive(self, t: float, ev: list[_Event]) -> None:
+        if not self._arrival_queued:
+            self._arrival_queued = True
+            instr = Instruction(InstructionType.INFORMATION, subject="You have arrived")
+            self._say(ev, t, _P_ARRIVAL, instr, key="arrival")
+
+    def _announce(self, leg: Leg, t: float, e: Pose, s: float, ev: list[_Event]) -> bool:
+        """Landmarks and obstacles within reach ahead on ``leg``; one per update."""
+        items = self._items[leg.index]
+        if not items:
+            return False
+        c = self.config
+        reach = c.poi_announce_distance_m
+        near = self._poi_near
+        found = False
+        for it in items:
+            ahead = it.at_m - s
+            if 0.0 <= ahead <= reach:
+                if found or it.key in near:
+                    continue
+                if t - self._poi_last.get(it.key, -math.inf) < c.poi_announce_interval_s:
+                    continue
+                if not it.near_end_ok and leg.end_m - it.at_m < reach:
+                    continue
+                rel = wrap_angle(math.atan2(it.y - e.y, it.x - e.x) - e.heading_rad) / _RAD
+                if rel > c.poi_side_deg:
+                    direction = Direction.LEFT
+                elif rel < -c.poi_side_deg:
+                    direction = Direction.RIGHT
+                else:
+                    direction = Direction.AHEAD
+                instr = Instruction(it.type, direction, subject=it.subject)
+                self._say(ev, t, _P_POI, instr, key=it.key)
+                found = True
+            elif ahead < -reach or ahead > reach:
+                near.discard(it.key)  # left behind: may be announced again after the interval
+        return found
+
+    def _veer(self, t: float, tp: TrackPoint, out: list[Instruction], ev: list[_Event]) -> None:
+        c = self.config
+        if t - self._veer_last < c.veer_interval_s:
+            return
+        width = c.veer_narrow_width_m if tp.width_m < c.veer_narrow_link_m else c.veer_width_m
+        off = tp.offset_m
+        if abs(off) <= c.veer_offset_ratio * width:
+            return
+        err = tp.heading_error_rad / _RAD
+        if not (c.veer_heading_min_deg <= abs(err) <= c.veer_heading_max_deg):
+            return
+        if (err > 0.0) != (off > 0.0):  # already heading back towards the route
+            return
+        self._veer_last = t
+        out.append(_VIB_ONSET)
+        direction = Direction.RIGHT if off > 0.0 else Direction.LEFT
+        amount = min(abs(err), c.veer_amount_max_deg)
+        self._say(ev, t, _P_VEER, Instruction(InstructionType.SLIGHT_TURN, direction, amount))
+
+    def _off_route(self, t: float, e: Pose, out: list[Instruction], ev: list[_Event]) -> None:
+        """Re-plan from the estimate once it has been off the route long enough."""
+        c = self.config
+        if self._off_since is None:
+            self._off_since = t
+        if (
+            t - self._off_since < c.reroute_delay_s
+            or t - self._last_reroute < c.off_route_interval_s
+        ):
+            return
+        self._last_reroute = t
+        route = self._replan(e)
+        if route is None:
+            return
+        self.reroutes += 1
+        self._off_since = None
+        self._load(route)
+        tp = self._tracker.update(e)
+        self._start(t, e, tp, out, ev)
+        if c.announce_reroute:  # after _start: it belongs to the new route's first step
+            notice = Instruction(InstructionType.INFORMATION, subject="Rerouting")
+            self._say(ev, t, _P_REROUTE, notice)
+
+    def _replan(self, e: Pose) -> Route | None:
+        """A route from the estimate to the goal: ``plan_route(plan, "x,y,floor", goal)``;
+        an estimate inside a wall is snapped to the nearest corridor instead."""
+        assert self._plan is not None
+        if self._graph is None:
+            self._graph = CorridorGraph(self._plan)
+        spec = f"{e.x},{e.y},{e.floor}"
+        try:
+            return plan_route(self._graph, spec, self._goal)
+        except NoRoute:
+            return None
+        except RouteError:
+            pass
+        try:
+            start = self._graph.snap(e.x, e.y, e.floor, spec=spec, check_free=False)
+            return plan_route(self._graph, start, self._goal)
+        except RouteError:
+            return None
+
+    # ------------------------------------------------------------------ speech
+    def _say(
+        self, ev: list[_Event], t: float, priority: int, instr: Instruction, key: str = ""
+    ) -> None:
+        expires = t + self.config.stale_after_s if priority < _STALE_BELOW else math.inf
+        ev.append(_Event(priority, instr, expires, self._gen, key))
+
+    def _emit(
+        self, t: float, speaking: bool, out: list[Instruction], ev: list[_Event]
+    ) -> list[Instruction]:
+        """Vibrations now; at most one utterance, and none while one plays."""
+        queue = self._queue
+        if not queue and not ev:
+            return out
+        gen = self._gen
+        # this update's messages first, so that among equal priorities the newest wins
+        cands = [x for x in ev if x.gen == gen]
+        cands.extend(x for x in queue if x.gen == gen and t <= x.expires_s)
+        cands.sort(key=lambda x: -x.priority)
+        if not (speaking or t < self._speech_end) and cands:
+            chosen = cands.pop(0)
+            out.append(chosen.instr)
+            self._speech_end = t + chosen.instr.duration_s()
+            self._spoken(chosen, t)
+            cands = [x for x in cands if not _same(x, chosen)]
+        kept: list[_Event] = []
+        for x in cands:
+            if len(kept) == self.queue_size:
+                break
+            if not any(_same(x, y) for y in kept):
+                kept.append(x)
+        self._queue = kept
+        return out
+
+    def _spoken(self, ev: _Event, t: float) -> None:
+        if ev.key == "arrival":
+            self.done = True
+        elif ev.key:
+            self._poi_last[ev.key] = t
+            self._poi_near.add(ev.key)
+
+    # ------------------------------------------------------------------ speed
+    def _update_speed(self, t: float, e: Pose) -> float:
+        buf = self._speeds
+        if buf and buf[-1][3] != e.floor:
+            buf.clear()
+        buf.append((t, e.x, e.y, e.floor))
+        v = 0.0
+        if len(buf) >= 2:
+            t0, x0, y0, _ = buf[0]
+            dt = t - t0
+            if dt > 0.0:
+                v = math.hypot(e.x - x0, e.y - y0) / dt
+                c = self.config
+                if v > c.max_speed_mps:
+                    v = c.max_speed_mps
+                elif v < c.min_speed_mps:
+                    v = 0.0
+        self.speed_mps = v
+        return v
+
+
+# ---------------------------------------------------------------------------- helpers
+def _same(a: _Event, b: _Event) -> bool:
+    """Two messages say the same (the same instruction, or about the same landmark)."""
+    return a.instr == b.instr or (bool(a.key) and a.key == b.key)
+
+
+def _destination_name(plan: FloorPlan, route: Route) -> str:
+    """The goal's landmark name ("" when none): the landmark the goal names, else the
+    nearest named landmark within 2.5 m of it on its floor."""
+    g = route.goal
+    lm = plan.landmark(g.spec) if g.spec else None
+    if lm is not None:
+        return lm.name
+    best, name = 2.5, ""
+    for lm in plan.landmarks_on(g.floor):
+        dist = math.hypot(lm.x - g.x, lm.y - g.y)
+        if lm.name and dist <= best:
+            best, name = dist, lm.name
+    return name
+
+
+def _route_items(
+    plan: FloorPlan, route: Route, tracker: RouteTracker, config: NavCogConfig
+) -> list[list[_Item]]:
+    """Per leg, the landmarks and obstacles to announce on it, by distance along."""
+    legs = tracker.legs
+    items: list[list[_Item]] = [[] for _ in legs]
+    obstacle_xy: list[tuple[int, float, float]] = []
+    pts = route.points
+    for ob in plan.obstacles:
+        cen = ob.polygon.centroid
+        obstacle_xy.append((ob.floor, float(cen.x), float(cen.y)))
+        for lg in legs:
+            if lg.floor != ob.floor:
+                continue
+            line = LineString(pts[lg.seg_lo : lg.seg_hi + 1])
+            if ob.polygon.distance(line) <= config.obstacle_reach_m:
+                s, _ = tracker.locate_on_leg(float(cen.x), float(cen.y), lg.index)
+                items[lg.index].append(
+                    _Item(
+                        s,
+                        float(cen.x),
+                        float(cen.y),
+                        f"obstacle:{ob.id}",
+                        InstructionType.OBSTACLE,
+                        ob.kind,
+                        True,
+                    )
+                )
+                break
+    eps = 1e-6
+    for nl in route.landmarks:
+        lm = nl.landmark
+        if lm.type is LandmarkType.PILLAR and any(
+            f == lm.floor and math.hypot(x - lm.x, y - lm.y) < 1.0 for f, x, y in obstacle_xy
+        ):
+            continue  # the obstacle itself is announced
+        for lg in legs:
+            if lg.floor == lm.floor and lg.start_m - eps <= nl.at_m <= lg.end_m + eps:
+                kind = (
+                    InstructionType.OBSTACLE
+                    if lm.type is LandmarkType.PILLAR
+                    else InstructionType.LANDMARK
+                )
+                subject = lm.name or lm.type.value.replace("_", " ")
+                items[lg.index].append(
+                    _Item(
+                        nl.at_m,
+                        lm.x,
+                        lm.y,
+                        f"landmark:{lm.id}",
+                        kind,
+                        subject,
+                        lm.type in _NEAR_END_OK,
+                    )
+                )
+                break
+    for lst in items:
+        lst.sort(key=lambda it: (it.at_m, it.key))
+    return items
