@@ -1,0 +1,1 @@
+"""Experiments: one module per experiment (calibration of the simulated walkers, ...)."""
