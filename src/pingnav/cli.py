@@ -238,6 +238,68 @@ def route(
         click.echo(f"  {line}")
 
 
+# ---------------------------------------------------------------------------- simulate
+@cli.command()
+@click.option(
+    "--route",
+    "route_name",
+    default="route1",
+    show_default=True,
+    help="A route of the embedded building (route1, route2, route3).",
+)
+@click.option(
+    "--seed",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Root seed of the walker, its sensors and the localizer.",
+)
+@click.option(
+    "--population",
+    type=click.Choice(["study", "wide"]),
+    default="study",
+    show_default=True,
+    help="Draw the walker from the study population or the wider stress-test one.",
+)
+@click.option(
+    "--max-time",
+    "max_time_s",
+    type=float,
+    default=900.0,
+    show_default=True,
+    help="Give up after this many simulated seconds.",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Folder for the outputs.",
+)
+def simulate(route_name: str, seed: int, population: str, max_time_s: float, out: Path) -> None:
+    """One guided walk: a simulated blind walker on a route under NavCog's rules, with
+    the phone's sensors and the particle-filter localizer in the loop.
+
+    Writes OUT/trajectory.parquet (true and estimated poses every 0.1 s),
+    OUT/instructions.json (onset, end, type, direction, amount, text), OUT/walk.png,
+    OUT/metrics.json (duration_s, path_length_m, localization_error_mean_m,
+    n_instructions, arrived, max_deviation_m, ...) and OUT/config.json.
+    """
+    from pingnav.experiments.simulate import SimulateConfig, run_simulate
+    from pingnav.simulation import WalkConfig
+
+    if max_time_s <= 0:
+        raise click.BadParameter("must be positive", param_hint="--max-time")
+    cfg = SimulateConfig(
+        route=route_name, seed=seed, population=population, walk=WalkConfig(max_time_s=max_time_s)
+    )
+    m = run_simulate(cfg, out)
+    click.echo(
+        f"{route_name}, seed {seed}: {m['duration_s']:.1f} s, walked {m['path_length_m']:.1f} m, "
+        f"arrived {m['arrived']}, localization error {m['localization_error_mean_m']:.2f} m, "
+        f"{m['n_instructions']} instructions; outputs in {out}"
+    )
+
+
 # ---------------------------------------------------------------------------- data
 @cli.group()
 def data() -> None:

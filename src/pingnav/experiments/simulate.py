@@ -1,0 +1,163 @@
+"""``pingnav simulate``: one guided walk on the embedded building, written to a folder.
+
+Outputs in ``--out``: ``trajectory.parquet`` (t_s, true_x/y/heading/floor,
+est_x/y/heading/floor), ``instructions.json`` (onset_s, end_s, type, direction, amount,
+text), ``walk.png`` (the route, the true and estimated paths and the instruction points on
+the floor plan), ``metrics.json`` (see :func:`pingnav.simulation.walk_metrics`) and
+``config.json`` (the resolved configuration, seeds included).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pingnav.building.default import ROUTES, default_building
+from pingnav.building.model import FloorPlan
+from pingnav.building.route import Route, plan_route
+from pingnav.errors import PingnavError
+from pingnav.fsio import write_json_atomic, write_with
+from pingnav.simulation import WalkConfig, WalkLog, run_guided_walk
+
+
+@dataclass(frozen=True)
+class SimulateConfig:
+    """One guided walk."""
+
+    route: str = "route1"
+    """A named route of the embedded building."""
+    seed: int = 0
+    """Root seed: the walker's profile, its motion, the sensors and the localizer each get
+    their own stream spawned from it."""
+    policy: str = "navcog"
+    """The instruction policy (only NavCog's rules for now)."""
+    population: str = "study"
+    """Where the walker's profile is drawn from: ``study`` or ``wide``."""
+    walk: WalkConfig = WalkConfig()
+
+
+def simulate_walk(
+    plan: FloorPlan, route: Route, cfg: SimulateConfig
+) -> tuple[WalkLog, dict[str, Any]]:
+    """Build walker, sensors, localizer and policy from one root seed; run the walk."""
+    from pingnav.planning.navcog import NavCogPolicy
+    from pingnav.sensing.particle_filter import Localizer
+    from pingnav.sensing.phone import PhoneSensors, SensorConfig
+    from pingnav.walkers.profile import sample_profile
+    from pingnav.walkers.walker import Walker
+
+    root = np.random.SeedSequence(cfg.seed)
+    s_profile, s_walker, s_sensors, s_loc = root.spawn(4)
+    rng_profile = np.random.default_rng(s_profile)
+    if cfg.population not in ("study", "wide"):
+        raise PingnavError(f"unknown population {cfg.population!r} (study or wide)")
+    profile = sample_profile(rng_profile, wide=cfg.population == "wide")
+    x, y, floor, heading = route.pose_at(0.0)
+    from pingnav.mdp.state import Pose
+
+    start = Pose(x, y, heading, floor)
+    walker = Walker(plan, profile, start, np.random.default_rng(s_walker))
+    sensor_cfg = SensorConfig()
+    sensors = PhoneSensors(plan, sensor_cfg, np.random.default_rng(s_sensors))
+    localizer = Localizer(plan, sensor_cfg, np.random.default_rng(s_loc), start=start)
+    if cfg.policy != "navcog":
+        raise PingnavError(f"unknown policy {cfg.policy!r} (available: navcog)")
+    policy = NavCogPolicy()
+    log = run_guided_walk(plan, route, walker, policy, sensors, localizer, cfg.walk)
+    seeds = {
+        "root": cfg.seed,
+        "spawn": ["profile", "walker", "sensors", "localizer"],
+        "entropy": root.entropy,
+    }
+    extra = {"profile": _plain(profile), "seeds": seeds}
+    return log, extra
+
+
+def run_simulate(cfg: SimulateConfig, out: Path) -> dict[str, Any]:
+    """Run the guided walk of ``cfg`` and write every output into ``out``."""
+    if cfg.route not in ROUTES:
+        raise PingnavError(f"unknown route {cfg.route!r} (known: {', '.join(sorted(ROUTES))})")
+    plan = default_building()
+    route = plan_route(plan, *ROUTES[cfg.route])
+    log, extra = simulate_walk(plan, route, cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    traj = pd.DataFrame(
+        {
+            "t_s": log.t_s,
+            **{f"true_{c}": log.true[:, k] for k, c in enumerate(("x", "y", "heading", "floor"))},
+            **{f"est_{c}": log.est[:, k] for k, c in enumerate(("x", "y", "heading", "floor"))},
+        }
+    )
+    for c in ("true_floor", "est_floor"):
+        traj[c] = traj[c].astype(int)
+    write_with(out / "trajectory.parquet", lambda p: traj.to_parquet(p, index=False))
+    write_json_atomic(
+        out / "instructions.json",
+        [
+            {
+                "onset_s": round(e.onset_s, 3),
+                "end_s": round(e.end_s, 3),
+                "type": e.instruction.type.value,
+                "direction": e.instruction.direction.value,
+                "amount": e.instruction.amount,
+                "floor": e.instruction.floor,
+                "text": e.instruction.text(),
+            }
+            for e in log.events
+        ],
+    )
+    _plot(plan, log, out / "walk.png", title=f"{cfg.route}, seed {cfg.seed}, {log.policy}")
+    metrics = dict(log.metrics)
+    write_json_atomic(out / "metrics.json", metrics)
+    write_json_atomic(out / "config.json", {**_plain(cfg), **extra})
+    return metrics
+
+
+def _plot(plan: FloorPlan, log: WalkLog, path: Path, *, title: str) -> None:
+    from pingnav.building.draw import draw_plan, save_figure
+
+    levels = [
+        lv
+        for lv in plan.levels
+        if lv in set(log.true[:, 3].astype(int).tolist()) | set(log.route.floors)
+    ]
+    fig = draw_plan(plan, log.route, floors=levels, show_beacons=False, title=title)
+    for ax, level in zip(fig.axes, levels, strict=False):
+        t_on = log.true[:, 3] == level
+        e_on = log.est[:, 3] == level
+        ax.plot(log.true[t_on, 0], log.true[t_on, 1], ".", ms=1.5, color="tab:blue", zorder=9)
+        ax.plot(log.est[e_on, 0], log.est[e_on, 1], ".", ms=1.0, color="tab:orange", zorder=9)
+        for e in log.events:
+            if e.instruction.is_vibration:
+                continue
+            k = min(int(round(e.onset_s / (log.t_s[1] - log.t_s[0]))), len(log.t_s) - 1)
+            if int(log.true[k, 3]) == level:
+                ax.plot(log.true[k, 0], log.true[k, 1], "x", color="black", ms=4, zorder=10)
+    import matplotlib.pyplot as plt
+
+    handles = [
+        plt.Line2D([], [], color="tab:blue", marker=".", ls="", label="true path"),
+        plt.Line2D([], [], color="tab:orange", marker=".", ls="", label="estimated path"),
+        plt.Line2D([], [], color="black", marker="x", ls="", label="instruction onset"),
+    ]
+    fig.legend(handles=handles, loc="upper right", fontsize=8, frameon=False)
+    save_figure(fig, path)
+
+
+def _plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (np.generic,)):
+        return obj.item()
+    if hasattr(obj, "value") and isinstance(getattr(obj, "value"), (str, int)):
+        return obj.value
+    return obj
