@@ -30,6 +30,9 @@ test: lint types unit
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_features.py --out benchmarks/out
 	$(BIN)/python benchmarks/bench_routing.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_walker.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_localizer.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_guided_walk.py --out benchmarks/out
 
 clean:
 	rm -rf $(VENV) out benchmarks/out .pytest_cache .mypy_cache .ruff_cache

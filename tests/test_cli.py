@@ -108,3 +108,44 @@ def test_bad_json_map_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[
 def test_usage_error_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     code, _, err = run(capsys, "route", "--from", "a")
     assert code == 2 and "give both --from and --to" in err
+
+
+def test_sensing_fit_ble(
+    shared_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mapdata = (
+        shared_data / "maps" / "hulop-sample" / "FilesForMapService" / "location" / "mapdata.json"
+    )
+    code, out, _ = run(capsys, "sensing", "fit-ble", str(mapdata), "--out", str(tmp_path))
+    assert code == 0
+    fit = json.loads((tmp_path / "metrics.json").read_text())
+    assert json.loads(out) == fit
+    assert -95 < fit["tx_power_dbm"] < -50 and 0.8 < fit["exponent"] < 4
+
+
+def test_sensing_fit_ble_bad_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "mapdata.json"
+    bad.write_text("[]")
+    code, _, err = run(capsys, "sensing", "fit-ble", str(bad))
+    assert code == 2 and str(bad) in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_walkers_calibrate(
+    shared_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = run(
+        capsys,
+        "walkers",
+        "calibrate",
+        "--weallwalk",
+        str(shared_data / "weallwalk"),
+        "--n",
+        "3",
+        "--out",
+        str(tmp_path),
+    )
+    assert code == 0 and "cadence_steps_per_s" in out
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert {"real", "simulated"} <= set(m)
+    assert (tmp_path / "calibration.png").stat().st_size > 10_000

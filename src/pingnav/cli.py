@@ -300,6 +300,81 @@ def simulate(route_name: str, seed: int, population: str, max_time_s: float, out
     )
 
 
+# ---------------------------------------------------------------------------- walkers
+def _default_data(*parts: str) -> Path:
+    import os
+
+    root = os.environ.get("PINGNAV_SHARED_DATA")
+    return Path(root).joinpath(*parts) if root else Path("..", "shared", "data", *parts)
+
+
+@cli.group()
+def walkers() -> None:
+    """Simulated blind walkers."""
+
+
+@walkers.command("calibrate")
+@click.option(
+    "--weallwalk",
+    "root",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="WeAllWalk folder (xml/ and sensor/); default: the shared data's weallwalk/.",
+)
+@click.option(
+    "--n",
+    "n_sim",
+    type=int,
+    default=9,
+    show_default=True,
+    help="Simulated cane walkers to compare.",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+def walkers_calibrate(root: Path | None, n_sim: int, seed: int, out: Path) -> None:
+    """Compare simulated cane walkers with WeAllWalk's real cane users: cadence, speed,
+    turn duration, stops and heading drift. Writes OUT/metrics.json, calibration.md (the
+    table), calibration.png and config.json."""
+    from pingnav.experiments.calibration import run_calibration
+
+    root = root or _default_data("weallwalk")
+    if not (root / "xml").is_dir():
+        raise PingnavError(f"{root}: not a WeAllWalk folder (no xml/ inside)")
+    if n_sim < 1:
+        raise click.BadParameter("must be at least 1", param_hint="--n")
+    run_calibration(root, out, seed=seed, n_sim_walkers=n_sim)
+    click.echo((out / "calibration.md").read_text(encoding="utf-8"))
+
+
+# ---------------------------------------------------------------------------- sensing
+@cli.group()
+def sensing() -> None:
+    """The localizer's sensor models."""
+
+
+@sensing.command("fit-ble")
+@click.argument("mapdata", type=click.Path(dir_okay=False, path_type=Path), required=False)
+@click.option(
+    "--out", type=click.Path(file_okay=False, path_type=Path), help="Folder for metrics.json."
+)
+def sensing_fit_ble(mapdata: Path | None, out: Path | None) -> None:
+    """Fit the log-distance BLE path-loss model to real scans (HULOP mapdata.json: beacon
+    positions and RSSI samples at known points). Default MAPDATA: the HULOP sample site in
+    the shared data."""
+    from pingnav.fsio import write_json_atomic
+    from pingnav.sensing.fit import fit_path_loss, load_hulop_scans
+
+    path = mapdata or _default_data(
+        "maps", "hulop-sample", "FilesForMapService", "location", "mapdata.json"
+    )
+    beacons, samples = load_hulop_scans(path)
+    fit = fit_path_loss(beacons, samples).to_json()
+    fit["source"] = str(path)
+    click.echo(json.dumps(fit, indent=2))
+    if out is not None:
+        write_json_atomic(out / "metrics.json", fit)
+
+
 # ---------------------------------------------------------------------------- data
 @cli.group()
 def data() -> None:

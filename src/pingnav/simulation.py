@@ -56,8 +56,10 @@ class WalkConfig:
     """Sensor reads and localizer updates every this many seconds."""
     max_time_s: float = 900.0
     """Give up after this long [s]."""
-    arrive_radius_m: float = 2.0
-    """The walk has arrived when the true position is this close to the goal (its floor)."""
+    arrive_radius_m: float = 3.0
+    """The walk has arrived when the true position comes this close to the goal on its
+    floor [m]. NavCog announces arrival from the estimate (mean error about 1.8 m), and a
+    cane user finds a door within a few metres, so 3 m counts as arrived."""
     stop_when_done: bool = True
     """End when the policy says it is done (announced arrival) or the walker arrived."""
 
