@@ -98,3 +98,40 @@ def test_csv_bad_input(tmp_path: Path, text: str, kwargs: dict, needle: str) -> 
     with pytest.raises(DatasetError) as e:
         import_csv(p, **kwargs)
     assert "bad.csv" in str(e.value) and needle in str(e.value)
+
+
+def test_weallwalk_first_turn_recovered(shared_data: Path) -> None:
+    from pingnav.data.importers import import_weallwalk
+
+    ds = import_weallwalk(shared_data / "weallwalk", subjects=[2], groups=["WC"])
+    w = next(w for w in ds.walks if w.walk_id == "T1_ID2_WC")
+    onset, _, ins = w.instruction_list()[0]
+    assert ins.direction.value == "right" and ins.amount == pytest.approx(90.0)
+    t = w.samples["t_s"].to_numpy()
+    h = np.unwrap(w.samples["est_heading"].to_numpy())
+    before, after = np.searchsorted(t, onset - 1.0), np.searchsorted(t, onset + 8.0)
+    assert np.degrees(h[after] - h[before]) == pytest.approx(-90.0, abs=15.0)
+    # dead reckoning: 0.6 m per heel strike for cane users, stated in the assumptions
+    assert ds.provenance["step_length_m"]["WC"] == 0.6
+    assert any("0.6 m" in a for a in ds.assumptions)
+    assert np.isnan(w.samples["true_x"]).all() and np.isfinite(w.samples["est_x"]).all()
+
+
+def test_weallwalk_cli_import(shared_data: Path, tmp_path: Path) -> None:
+    from pingnav.cli import main
+
+    code = main(
+        [
+            "data",
+            "import",
+            "weallwalk",
+            str(shared_data / "weallwalk"),
+            "--subjects",
+            "2,11",
+            "--out",
+            str(tmp_path / "ww"),
+        ]
+    )
+    assert code == 0
+    ds = load_dataset(tmp_path / "ww")
+    assert set(ds.users) == {"ID2_WC", "ID11_NA"}

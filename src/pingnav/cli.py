@@ -382,7 +382,7 @@ def data() -> None:
 
 
 @data.command("import")
-@click.argument("kind", type=click.Choice(["ethucy", "csv"]))
+@click.argument("kind", type=click.Choice(["ethucy", "weallwalk", "csv"]))
 @click.argument("src", type=click.Path(path_type=Path))
 @click.option(
     "--out",
@@ -391,6 +391,13 @@ def data() -> None:
     help="Dataset folder to write.",
 )
 @click.option("--files", help="ethucy: comma-separated file stems (default: every .txt in SRC).")
+@click.option("--subjects", help="weallwalk: comma-separated subject numbers (default: all).")
+@click.option(
+    "--groups",
+    default="WC,NA",
+    show_default=True,
+    help="weallwalk: WC (long cane) and/or NA (sighted).",
+)
 @click.option(
     "--columns",
     default="t,person,x,y",
@@ -424,6 +431,8 @@ def data_import(
     src: Path,
     out: Path,
     files: str | None,
+    subjects: str | None,
+    groups: str,
     columns: str,
     delimiter: str,
     units: str,
@@ -433,15 +442,23 @@ def data_import(
     """Import SRC, a dataset of KIND, into the dataset folder OUT.
 
     \b
-    ethucy: a folder of ETH/UCY 4-column files (frame, pedestrian, x, y), one user
-            per track, the standard leave-one-scene-out splits kept.
-    csv:    a table of timestamped positions, one walk per person.
+    ethucy:    a folder of ETH/UCY 4-column files (frame, pedestrian, x, y), one
+               user per track, the standard leave-one-scene-out splits kept.
+    weallwalk: the WeAllWalk folder (xml/ + sensor/): dead-reckoned walks of blind
+               cane users and sighted walkers, turn segments as turn instructions.
+    csv:       a table of timestamped positions, one walk per person.
     """
-    from pingnav.data.importers import import_csv, import_ethucy
+    from pingnav.data.importers import import_csv, import_ethucy, import_weallwalk
     from pingnav.data.schema import save_dataset
 
     if kind == "ethucy":
         ds = import_ethucy(src, [f.strip() for f in files.split(",")] if files else None)
+    elif kind == "weallwalk":
+        try:
+            subs = [int(v) for v in subjects.split(",")] if subjects else None
+        except ValueError:
+            raise click.BadParameter("comma-separated integers", param_hint="--subjects") from None
+        ds = import_weallwalk(src, subjects=subs, groups=[g.strip() for g in groups.split(",")])
     else:
         ds = import_csv(
             src,

@@ -179,6 +179,133 @@ def import_ethucy(root: str | Path, files: Sequence[str] | None = None) -> Datas
     )
 
 
+COMPASS_RAD = {
+    "E": 0.0,
+    "NE": math.pi / 4,
+    "N": math.pi / 2,
+    "NW": 3 * math.pi / 4,
+    "W": math.pi,
+    "SW": -3 * math.pi / 4,
+    "S": -math.pi / 2,
+    "SE": -math.pi / 4,
+}
+WEALLWALK_STEP_M = {"WC": 0.6, "NA": 0.7}
+"""Assumed step lengths [m]: long-cane users (WC) shorter than sighted walkers (NA, about
+0.7 m for sighted adults); WeAllWalk measures no positions."""
+
+
+def import_weallwalk(
+    root: str | Path,
+    *,
+    subjects: Sequence[int] | None = None,
+    groups: Sequence[str] = ("WC", "NA"),
+    step_length_m: dict[str, float] | None = None,
+    rate_hz: float = 10.0,
+) -> Dataset:
+    """WeAllWalk (``root/xml`` annotations + ``root/sensor`` phone logs) by dead reckoning.
+
+    Each heel strike advances one step length along the heading of the phone's gyroscope
+    (rotation rate about the vertical, integrated), aligned at the start with the first
+    segment's compass direction (E = +x, N = +y). Positions are sampled at ``rate_hz``
+    (linear between heel strikes, still while stopped) as the *estimated* pose; the true
+    pose is unknown. Each annotated turn segment becomes a turn instruction at its start
+    (amount and direction from ``TurnInDegrees``). One user per subject and group.
+    """
+    from pingnav.data.weallwalk import heading_track, list_walks, read_annotation, read_sensors
+    from pingnav.mdp.actions import Instruction
+
+    root = Path(root)
+    steps_m = {**WEALLWALK_STEP_M, **(step_length_m or {})}
+    walks: list[Walk] = []
+    users: dict[str, UserInfo] = {}
+    refs = [
+        r
+        for r in list_walks(root)
+        if r.group in groups and (subjects is None or r.subject in subjects)
+    ]
+    if not refs:
+        raise DatasetError("holds no walks of the subjects and groups asked for", file=root)
+    skipped: list[str] = []
+    for ref in refs:
+        if ref.sensor_path is None:
+            skipped.append(f"{ref.xml_path.name}: no sensor log")
+            continue
+        ann = read_annotation(ref.xml_path)
+        df = read_sensors(ref.sensor_path)
+        t_sens, h_rel = heading_track(df)
+        first = next((seg for seg in ann.segments if seg.direction in COMPASS_RAD), None)
+        h0 = COMPASS_RAD[first.direction] if first is not None else 0.0
+        t0, t1 = ann.start_s, ann.end_s
+        grid = np.arange(t0, t1 + 1e-9, 1.0 / rate_hz)
+        heading = np.interp(grid, t_sens, h_rel) - np.interp(t0, t_sens, h_rel) + h0
+        strikes = ann.step_times()
+        strikes = strikes[(strikes >= t0) & (strikes <= t1)]
+        length = steps_m[ref.group]
+        if len(strikes):
+            hs = np.interp(strikes, t_sens, h_rel) - np.interp(t0, t_sens, h_rel) + h0
+            sx = np.concatenate([[0.0], np.cumsum(length * np.cos(hs))])
+            sy = np.concatenate([[0.0], np.cumsum(length * np.sin(hs))])
+            st = np.concatenate([[t0], strikes])
+            x = np.interp(grid, st, sx)
+            y = np.interp(grid, st, sy)
+        else:
+            x = np.zeros_like(grid)
+            y = np.zeros_like(grid)
+        wrapped = (heading + math.pi) % (2 * math.pi) - math.pi
+        est = np.stack([x, y, wrapped, np.full(len(grid), np.nan)], axis=1)
+        uid = f"ID{ref.subject}_{ref.group}"
+        wid = f"T{ref.route}_{uid}"
+        events = []
+        for seg in ann.turns:
+            if seg.turn_deg is None:
+                continue
+            ins = Instruction.turn(float(seg.turn_deg), style="ping")
+            events.append((seg.start_s - t0, seg.start_s - t0 + ins.duration_s(), ins))
+        walks.append(
+            Walk(
+                wid,
+                uid,
+                f"T{ref.route}",
+                samples_frame(grid - t0, None, est, wid),
+                instructions_frame(events, wid),
+            )
+        )
+        if uid not in users:
+            users[uid] = UserInfo(
+                uid,
+                None,
+                {
+                    "subject": ref.subject,
+                    "group": ref.group,
+                    "aid": "long cane" if ref.group == "WC" else "none (sighted)",
+                    "notes": list(ann.subject_notes),
+                },
+            )
+    return Dataset(
+        name="weallwalk",
+        walks=walks,
+        users=users,
+        map_kind="none",
+        provenance={
+            "format": "weallwalk",
+            "source": str(root),
+            "step_length_m": steps_m,
+            "rate_hz": rate_hz,
+            "skipped": skipped,
+            "citation": "Flores and Manduchi, WeAllWalk, ACM TACCESS 2018 (CC BY 4.0)",
+        },
+        assumptions=[
+            f"positions by dead reckoning: every heel strike advances {steps_m['WC']} m (WC, "
+            f"cane users) or {steps_m['NA']} m (NA, sighted); no positions are measured",
+            "heading = the gyroscope's rotation rate about the vertical, integrated, aligned "
+            "with the first segment's compass direction (E = +x, N = +y)",
+            "each annotated turn segment = a turn instruction at its start (the walkers had "
+            "no navigation app: the instruction marks the planned turn)",
+            "poses are estimated (est_*), true poses unknown; no map",
+        ],
+    )
+
+
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "ft": 0.3048}
 TIME_SCALE = {"s": 1.0, "ms": 0.001}
 
