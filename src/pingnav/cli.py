@@ -300,6 +300,69 @@ def simulate(route_name: str, seed: int, population: str, max_time_s: float, out
     )
 
 
+# ---------------------------------------------------------------------------- cohort
+@cli.group()
+def cohort() -> None:
+    """The simulated cohort, a dataset like the paper's study."""
+
+
+@cohort.command("generate")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Dataset folder to write.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of the cohort.")
+@click.option(
+    "--users",
+    "n_users",
+    type=int,
+    default=9,
+    show_default=True,
+    help="Number of users (one guide-dog user among them).",
+)
+@click.option(
+    "--repeats",
+    type=int,
+    default=None,
+    help="Sessions of the three routes per user (default: the CohortConfig default).",
+)
+def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> None:
+    """Simulate the cohort: users from the study population walk the embedded building's
+    three routes under NavCog's rules with the localizer in the loop; stored at 0.5 s.
+
+    Writes the dataset (OUT/manifest.json, samples.parquet, instructions.parquet) and
+    OUT/metrics.json (n_users, n_walks, duration_s, n_samples,
+    localization_error_mean_m, arrival_rate) and OUT/config.json.
+    """
+    import dataclasses
+
+    from tqdm import tqdm
+
+    from pingnav.data.cohort import CohortConfig, generate_cohort
+    from pingnav.data.schema import save_dataset
+    from pingnav.fsio import plain, write_json_atomic
+
+    if n_users < 1:
+        raise click.BadParameter("must be at least 1", param_hint="--users")
+    cfg = CohortConfig(seed=seed, n_users=n_users, guide_dog_users=1 if n_users >= 2 else 0)
+    if repeats is not None:
+        if repeats < 1:
+            raise click.BadParameter("must be at least 1", param_hint="--repeats")
+        cfg = dataclasses.replace(cfg, repeats=repeats)
+    with tqdm(total=cfg.n_users * cfg.repeats * len(cfg.routes), unit="walk", disable=None) as bar:
+
+        def tick(done: int, total: int) -> None:
+            bar.update(done - bar.n)
+
+        ds, metrics = generate_cohort(cfg, progress=tick)
+    save_dataset(ds, out)
+    write_json_atomic(out / "metrics.json", metrics)
+    write_json_atomic(out / "config.json", plain(cfg))
+    click.echo(json.dumps(metrics))
+
+
 # ---------------------------------------------------------------------------- walkers
 def _default_data(*parts: str) -> Path:
     import os

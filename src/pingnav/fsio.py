@@ -5,6 +5,7 @@ A failure part-way leaves the target as it was (absent or old), never half-writt
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -49,3 +50,18 @@ def write_with(target: str | Path, writer: Callable[[Path], None]) -> None:
     """Call ``writer(tmp_path)`` and move the result to ``target`` atomically."""
     with atomic_path(target) as tmp:
         writer(tmp)
+
+
+def plain(obj: Any) -> Any:
+    """JSON-ready plain data of dataclasses (configs), enums, tuples and numpy scalars."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {fl.name: plain(getattr(obj, fl.name)) for fl in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if hasattr(obj, "item") and callable(obj.item) and not isinstance(obj, (str, bytes)):
+        return obj.item()
+    if hasattr(obj, "value") and isinstance(obj.value, (str, int)):
+        return obj.value
+    return obj

@@ -28,7 +28,9 @@ class WalkerLike(Protocol):
     def pose(self) -> Pose: ...
     @property
     def distance_m(self) -> float: ...
-    def step(self, dt_s: float, instruction: Instruction | list[Instruction] | None = None) -> Pose: ...
+    def step(
+        self, dt_s: float, instruction: Instruction | list[Instruction] | None = None
+    ) -> Pose: ...
 
 
 class SensorsLike(Protocol):
@@ -101,7 +103,7 @@ def run_guided_walk(
 
     cfg = config or WalkConfig()
     policy.reset(route, plan)
-    n_max = int(math.ceil(cfg.max_time_s / cfg.dt_s)) + 1
+    n_max = math.ceil(cfg.max_time_s / cfg.dt_s) + 1
     ts = np.empty(n_max)
     true = np.empty((n_max, 4))
     est = np.empty((n_max, 4))
@@ -120,7 +122,10 @@ def run_guided_walk(
         ts[i] = t
         true[i] = (pose.x, pose.y, pose.heading_rad, pose.floor)
         est[i] = (estimate.x, estimate.y, estimate.heading_rad, estimate.floor)
-        if pose.floor == goal.floor and math.hypot(pose.x - goal.x, pose.y - goal.y) <= cfg.arrive_radius_m:
+        if (
+            pose.floor == goal.floor
+            and math.hypot(pose.x - goal.x, pose.y - goal.y) <= cfg.arrive_radius_m
+        ):
             arrived = True
         if (arrived or getattr(policy, "done", False)) and cfg.stop_when_done:
             break
@@ -142,7 +147,9 @@ def run_guided_walk(
         if (i + 1) % loc_every == 0:
             estimate = localizer.update(sensors.read(t + cfg.dt_s, pose, walker.distance_m))
     n = i + 1
-    log = WalkLog(ts[:n].copy(), true[:n].copy(), est[:n].copy(), events, arrived, route, policy.name)
+    log = WalkLog(
+        ts[:n].copy(), true[:n].copy(), est[:n].copy(), events, arrived, route, policy.name
+    )
     log.metrics = walk_metrics(plan, log, walker)
     return log
 
@@ -193,4 +200,3 @@ def route_deviation(route: Route, poses: np.ndarray) -> np.ndarray:
         sel = poses[:, 3] == level
         out[sel] = shapely.distance(line, shapely.points(poses[sel, 0], poses[sel, 1]))
     return out
-

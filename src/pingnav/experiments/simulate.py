@@ -9,8 +9,7 @@ the floor plan), ``metrics.json`` (see :func:`pingnav.simulation.walk_metrics`) 
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,7 @@ from pingnav.building.default import ROUTES, default_building
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route, plan_route
 from pingnav.errors import PingnavError
-from pingnav.fsio import write_json_atomic, write_with
+from pingnav.fsio import plain, write_json_atomic, write_with
 from pingnav.simulation import WalkConfig, WalkLog, run_guided_walk
 
 
@@ -38,7 +37,8 @@ class SimulateConfig:
     """The instruction policy (only NavCog's rules for now)."""
     population: str = "study"
     """Where the walker's profile is drawn from: ``study`` or ``wide``."""
-    walk: WalkConfig = WalkConfig()
+    walk: WalkConfig = field(default_factory=WalkConfig)
+    """How the walk is simulated."""
 
 
 def simulate_walk(
@@ -74,7 +74,7 @@ def simulate_walk(
         "spawn": ["profile", "walker", "sensors", "localizer"],
         "entropy": root.entropy,
     }
-    extra = {"profile": _plain(profile), "seeds": seeds}
+    extra = {"profile": plain(profile), "seeds": seeds}
     return log, extra
 
 
@@ -114,7 +114,7 @@ def run_simulate(cfg: SimulateConfig, out: Path) -> dict[str, Any]:
     _plot(plan, log, out / "walk.png", title=f"{cfg.route}, seed {cfg.seed}, {log.policy}")
     metrics = dict(log.metrics)
     write_json_atomic(out / "metrics.json", metrics)
-    write_json_atomic(out / "config.json", {**_plain(cfg), **extra})
+    write_json_atomic(out / "config.json", {**plain(cfg), **extra})
     return metrics
 
 
@@ -135,7 +135,7 @@ def _plot(plan: FloorPlan, log: WalkLog, path: Path, *, title: str) -> None:
         for e in log.events:
             if e.instruction.is_vibration:
                 continue
-            k = min(int(round(e.onset_s / (log.t_s[1] - log.t_s[0]))), len(log.t_s) - 1)
+            k = min(round(e.onset_s / (log.t_s[1] - log.t_s[0])), len(log.t_s) - 1)
             if int(log.true[k, 3]) == level:
                 ax.plot(log.true[k, 0], log.true[k, 1], "x", color="black", ms=4, zorder=10)
     import matplotlib.pyplot as plt
@@ -147,17 +147,3 @@ def _plot(plan: FloorPlan, log: WalkLog, path: Path, *, title: str) -> None:
     ]
     fig.legend(handles=handles, loc="upper right", fontsize=8, frameon=False)
     save_figure(fig, path)
-
-
-def _plain(obj: Any) -> Any:
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (np.generic,)):
-        return obj.item()
-    if hasattr(obj, "value") and isinstance(getattr(obj, "value"), (str, int)):
-        return obj.value
-    return obj
