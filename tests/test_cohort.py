@@ -1,0 +1,59 @@
+"""The simulated cohort: a valid dataset, deterministic, with its documented metrics."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pingnav.cli import main
+from pingnav.data.cohort import CohortConfig, generate_cohort
+from pingnav.data.schema import load_dataset, save_dataset
+from pingnav.simulation import WalkConfig
+
+SMALL = CohortConfig(
+    seed=3,
+    n_users=2,
+    guide_dog_users=1,
+    routes=("route3",),
+    repeats=1,
+    walk=WalkConfig(max_time_s=90.0),
+)
+
+
+def test_small_cohort_is_a_valid_dataset(tmp_path: Path) -> None:
+    ds, m = generate_cohort(SMALL)
+    assert {"n_users", "duration_s", "n_samples", "localization_error_mean_m"} <= set(m)
+    assert m["n_users"] == 2 and m["n_samples"] == ds.n_samples
+    back = load_dataset(save_dataset(ds, tmp_path / "c"))
+    assert back.sample_period_s == 0.5 and back.map_kind == "embedded"
+    assert [u.meta["mobility_aid"] for u in back.users.values()] == ["cane", "guide_dog"]
+    w = back.walks[0]
+    dt = w.samples["t_s"].diff().dropna()
+    assert (dt - 0.5).abs().max() < 1e-9
+    assert w.samples["true_x"].notna().all() and w.samples["est_x"].notna().all()
+    assert len(w.instructions) > 0 and set(w.instructions["type"]) >= {"forward"}
+
+
+def test_cohort_is_deterministic_and_users_are_independent() -> None:
+    a, _ = generate_cohort(SMALL)
+    b, _ = generate_cohort(SMALL)
+    pd.testing.assert_frame_equal(a.walks[0].samples, b.walks[0].samples)
+    # a third user does not change the first two
+    c, _ = generate_cohort(dataclasses.replace(SMALL, n_users=3, guide_dog_users=0))
+    assert a.users["P1"].profile == c.users["P1"].profile
+    pd.testing.assert_frame_equal(a.walks[0].samples, c.walks[0].samples)
+
+
+def test_cli_cohort_generate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(
+        ["cohort", "generate", "--users", "1", "--repeats", "1", "--out", str(tmp_path / "c")]
+    )
+    assert code == 0
+    m = json.loads((tmp_path / "c" / "metrics.json").read_text())
+    assert m["n_users"] == 1 and m["n_walks"] == 3
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == m
+    assert load_dataset(tmp_path / "c").n_samples == m["n_samples"]
