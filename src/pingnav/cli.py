@@ -445,7 +445,7 @@ def data() -> None:
 
 
 @data.command("import")
-@click.argument("kind", type=click.Choice(["ethucy", "weallwalk", "csv"]))
+@click.argument("kind", type=click.Choice(["pingmat", "ethucy", "weallwalk", "csv"]))
 @click.argument("src", type=click.Path(path_type=Path))
 @click.option(
     "--out",
@@ -505,6 +505,8 @@ def data_import(
     """Import SRC, a dataset of KIND, into the dataset folder OUT.
 
     \b
+    pingmat:   a data.mat in the layout of the paper's data release (contextdata,
+               trajdata with gt*/log* fields and instructions).
     ethucy:    a folder of ETH/UCY 4-column files (frame, pedestrian, x, y), one
                user per track, the standard leave-one-scene-out splits kept.
     weallwalk: the WeAllWalk folder (xml/ + sensor/): dead-reckoned walks of blind
@@ -512,9 +514,12 @@ def data_import(
     csv:       a table of timestamped positions, one walk per person.
     """
     from pingnav.data.importers import import_csv, import_ethucy, import_weallwalk
+    from pingnav.data.pingmat import import_pingmat
     from pingnav.data.schema import save_dataset
 
-    if kind == "ethucy":
+    if kind == "pingmat":
+        ds = import_pingmat(src)
+    elif kind == "ethucy":
         ds = import_ethucy(src, [f.strip() for f in files.split(",")] if files else None)
     elif kind == "weallwalk":
         try:
@@ -533,6 +538,30 @@ def data_import(
         )
     save_dataset(ds, out)
     click.echo(f"wrote {out}: {len(ds.users)} users, {len(ds.walks)} walks, {ds.n_samples} samples")
+
+
+@data.command("export")
+@click.argument("kind", type=click.Choice(["pingmat"]))
+@click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="File to write (.mat).",
+)
+def data_export(kind: str, dataset: Path, out: Path) -> None:
+    """Export DATASET (a pingnav dataset folder) as KIND.
+
+    \b
+    pingmat: a data.mat in the layout of the paper's data release, so that a generated
+             cohort round-trips and tools written for the original data run on it.
+    """
+    from pingnav.data.pingmat import export_pingmat
+    from pingnav.data.schema import load_dataset
+
+    ds = load_dataset(dataset)
+    export_pingmat(ds, out)
+    click.echo(f"wrote {out}: {len(ds.users)} participants, {len(ds.walks)} walks")
 
 
 def _floors(floors: tuple[int, ...]) -> str:

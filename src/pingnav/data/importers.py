@@ -63,7 +63,7 @@ def ethucy_splits() -> dict[str, dict[str, list[str]]]:
     return out
 
 
-def _heading_from_motion(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def heading_from_motion(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Heading of the displacement to the next sample (the last repeats); a standing
     pedestrian keeps its previous heading (0 when it never moved)."""
     n = len(x)
@@ -147,7 +147,7 @@ def import_ethucy(root: str | Path, files: Sequence[str] | None = None) -> Datas
                 )
             t = (g["frame"].to_numpy() - g["frame"].iloc[0]) * ETHUCY_FRAME_S
             x, y = g["x"].to_numpy(), g["y"].to_numpy()
-            h = _heading_from_motion(x, y)
+            h = heading_from_motion(x, y)
             true = np.stack([x, y, h, np.full(len(x), np.nan)], axis=1)
             wid = f"{stem}/{ped:g}"
             s = samples_frame(t, true, None, wid)
@@ -399,7 +399,7 @@ def import_csv(
             if heading_units == "deg":
                 h = np.radians(h)
         else:
-            h = _heading_from_motion(xs, ys)
+            h = heading_from_motion(xs, ys)
         fl = num["floor"][order] if "floor" in num else np.full(len(order), np.nan)
         est = np.stack([xs, ys, h, fl], axis=1)
         wid = f"{pid}"
