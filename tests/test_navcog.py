@@ -779,3 +779,309 @@ def test_leg_kinds_use_connector_thresholds() -> None:
     legs = RouteTracker(r, plan).legs
     assert [lg.kind for lg in legs] == [LinkKind.WALKWAY, LinkKind.STAIRS]
     assert isinstance(legs[1], Leg) and legs[1].on_connector
+
+
+# ---------------------------------------------------------------------------- walking back
+Move = tuple[str, float] | tuple[str, float, float]
+"""("walk", x, y): straight there at 1 m/s; ("face", heading [rad]): rotate on the spot
+at 90 deg/s (the shorter way); ("stand", seconds)."""
+
+
+def scripted(moves: list[Move], *, x: float = 0.0, y: float = 0.0, h: float = 0.0) -> list[Sample]:
+    """A scripted walker with perfect localization, sampled at 10 Hz (the third element is
+    the distance walked)."""
+    t, walked = 0.0, 0.0
+    out: list[Sample] = [(0.0, Pose(x, y, h, 1), 0.0)]
+
+    def emit() -> None:
+        out.append((round(t, 6), Pose(x, y, h, 1), walked))
+
+    for mv in moves:
+        if mv[0] == "walk":
+            x0, y0 = x, y
+            x1, y1 = mv[1], mv[2]  # type: ignore[misc]
+            seg = math.hypot(x1 - x0, y1 - y0)
+            h = math.atan2(y1 - y0, x1 - x0)
+            n = max(round(seg / DT), 1)
+            for i in range(1, n + 1):
+                x, y = x0 + (x1 - x0) * i / n, y0 + (y1 - y0) * i / n
+                walked += seg / n
+                t += DT
+                emit()
+        elif mv[0] == "face":
+            for h_next in _rotate(h, mv[1], 90.0):
+                h = h_next
+                t += DT
+                emit()
+        else:
+            for _ in range(round(mv[1] / DT)):
+                t += DT
+                emit()
+    return out
+
+
+def _t_at(samples: list[Sample], pred: object) -> float:
+    """Time of the first sample whose pose satisfies ``pred``."""
+    assert callable(pred)
+    return next(t for t, pose, _ in samples if pred(pose))
+
+
+def _spoken(log: list[Said]) -> list[Said]:
+    return [x for x in log if not x.instr.is_vibration]
+
+
+def test_tracker_of_the_policy_follows_a_walker_back_onto_the_previous_leg() -> None:
+    """With the policy's settings (3 m, 1 m margin) the tracker returns to the previous leg
+    3 m behind the corner, not on noise near it; progress is along the whole route."""
+    plan = long_l()
+    c = NavCogConfig()
+    tr = RouteTracker(
+        plan_route(plan, "a", "c"), plan, back_leg_m=c.back_leg_m, back_margin_m=c.back_leg_margin_m
+    )
+    for x in range(0, 41):
+        tr.update(Pose(float(x), 0.0, 0.0, 1))
+    tr.update(Pose(40.0, 1.0, math.pi / 2, 1))
+    assert tr.leg == 1
+    p = tr.update(Pose(38.0, 0.5, math.pi, 1))  # 2 m behind the corner: still the north leg
+    assert p.leg == 1 and p.s_m == pytest.approx(40.5)
+    p = tr.update(Pose(37.5, 2.5, math.pi, 1))  # 3.5 m from either leg: no margin
+    assert p.leg == 1
+    p = tr.update(Pose(36.5, 0.2, math.pi, 1))  # 3.5 m from the north leg, 0.2 from ours
+    assert p.leg == 0 and p.s_m == pytest.approx(36.5)
+    assert abs(p.heading_error_rad) == pytest.approx(math.pi)  # against the first leg
+    p = tr.update(Pose(30.0, 0.0, math.pi, 1))
+    assert p.leg == 0 and p.s_m == pytest.approx(30.0) and p.to_leg_end_m == pytest.approx(10.0)
+
+
+def test_walking_back_along_the_previous_leg_after_a_turn() -> None:
+    """The walker makes the turn (heading reached), then walks 10 m back along the first
+    leg: "turn around" once 5 m back; facing the route again it is guided to the turn it
+    left ("Proceed 10 meters, and turn left", approaching, the turn) and on to the goal."""
+    plan = long_l()
+    r = plan_route(plan, "a", "c")
+    moves: list[Move] = [
+        ("walk", 40.0, 0.0),
+        ("face", math.pi / 2),
+        ("stand", 1.0),
+        ("face", math.pi),
+        ("walk", 30.0, 0.0),
+        ("face", -math.pi / 2),
+        ("face", 0.0),
+        ("walk", 40.0, 0.0),
+        ("face", math.pi / 2),
+        ("walk", 40.0, 20.0),
+        ("stand", 3.0),
+    ]
+    samples = scripted(moves)
+    pol = NavCogPolicy()
+    log = run(pol, r, plan, samples)
+    t_back = _t_at(samples, lambda p: p.x < 40.0 - 1e-9 and p.heading_rad > 3.0)
+    # the turn at the corner, first time
+    first_turn = of(log, T.TURN)[0]
+    assert first_turn.instr == Instruction(T.TURN, Direction.LEFT, 90.0)
+    reached = of(log, T.VIBRATE_HEADING_REACHED)
+    assert reached[0].t < t_back
+    # walking back: "Make a u-turn" just past 5 m back, within a few seconds
+    (around,) = [x for x in of(log, T.TURN) if x.instr.amount == 180.0]
+    assert around.instr == Instruction(T.TURN, Direction.LEFT, 180.0)
+    assert around.instr.text() == "Make a u-turn"
+    assert 40.0 - around.pose.x == pytest.approx(5.0, abs=DT + 1e-6)
+    assert around.t - t_back < 6.0
+    assert pol.wrong_ways == 1 and pol.reroutes == 0
+    # nothing else is said between the turn and the u-turn request but the leg's message
+    between = [x.instr for x in _spoken(log) if first_turn.t < x.t < around.t]
+    assert [i.type for i in between] == [T.POI_DISTANCE]
+    # facing east again: guided back to the missed turn
+    after = [x for x in log if x.t > around.t]
+    assert after[0].instr.type is T.VIBRATE_HEADING_REACHED
+    assert abs(wrap_angle(after[0].pose.heading_rad)) < math.radians(20.0)
+    proceed = after[1]
+    assert proceed.t == after[0].t and proceed.instr.type is T.FORWARD
+    assert proceed.instr.then == Instruction(T.TURN, Direction.LEFT, 90.0)
+    assert proceed.instr.amount == pytest.approx(10.0)
+    assert proceed.instr.text() == "Proceed 10 meters, and turn left"
+    (appr,) = [x for x in of(after, T.APPROACHING)]
+    assert appr.instr.direction is Direction.LEFT
+    assert 40.0 - appr.pose.x == pytest.approx(6.0, abs=DT + 1e-6)
+    (onset,) = of(after, T.VIBRATE_TURN_ONSET)
+    (again,) = of(after, T.TURN)
+    assert again.t == onset.t and again.instr == Instruction(T.TURN, Direction.LEFT, 90.0)
+    assert 40.0 - again.pose.x == pytest.approx(2.0, abs=DT + 1e-6)
+    # the turn made again, and on to the goal
+    dest = [x for x in of(after, T.POI_DISTANCE) if x.t > again.t]
+    assert dest and dest[0].instr.amount == pytest.approx(20.0)
+    assert pol.done and log[-1].instr.subject == "You have arrived"
+
+
+def test_walking_back_instead_of_making_the_turn() -> None:
+    """Told to turn left, the walker turns right round (never facing north) and walks back
+    along the leg: the turn is given up, "turn around", then the leg and the turn again."""
+    plan = long_l()
+    r = plan_route(plan, "a", "c")
+    moves: list[Move] = [
+        ("walk", 39.0, 0.0),
+        ("face", -math.pi / 2),
+        ("face", math.pi),
+        ("walk", 29.0, 0.0),
+        ("face", -math.pi / 2),
+        ("face", 0.0),
+        ("walk", 40.0, 0.0),
+        ("face", math.pi / 2),
+        ("walk", 40.0, 20.0),
+        ("stand", 3.0),
+    ]
+    pol = NavCogPolicy()
+    log = run(pol, r, plan, scripted(moves))
+    turns = of(log, T.TURN)
+    assert turns[0].instr == Instruction(T.TURN, Direction.LEFT, 90.0)
+    assert turns[1].instr.amount == 180.0
+    assert 39.0 - turns[1].pose.x == pytest.approx(5.0, abs=DT + 1e-6)
+    assert pol.wrong_ways == 1
+    nxt = [x.instr for x in _spoken(log) if x.t > turns[1].t]
+    assert nxt[0].text() == "Proceed 10 meters, and turn left"  # 11 m from x = 29
+    assert nxt[1].type is T.APPROACHING
+    assert nxt[2] == Instruction(T.TURN, Direction.LEFT, 90.0)
+    assert len(of(log, T.VIBRATE_TURN_ONSET)) == 2
+    assert pol.done and pol.reroutes == 0
+
+
+def _stairs_plan() -> FloorPlan:
+    """a(0,0) -> b(20,0) -> c(20,10) -> d(40,10) -> e(40,30): left, right, left."""
+    return make_plan(
+        [("a", 0, 0, 1), ("b", 20, 0, 1), ("c", 20, 10, 1), ("d", 40, 10, 1), ("e", 40, 30, 1)],
+        [("a", "b"), ("b", "c"), ("c", "d"), ("d", "e")],
+    )
+
+
+def test_walking_back_over_two_legs_is_followed_leg_by_leg() -> None:
+    """After the second turn the walker goes back over both earlier legs; told to turn
+    around it keeps going, then turns round on the first leg: both turns are given again."""
+    plan = _stairs_plan()
+    r = plan_route(plan, "a", "e")
+    moves: list[Move] = [
+        ("walk", 20.0, 0.0),
+        ("face", math.pi / 2),
+        ("walk", 20.0, 10.0),
+        ("face", 0.0),
+        ("walk", 22.0, 10.0),
+        ("face", math.pi),
+        ("walk", 20.0, 10.0),
+        ("face", -math.pi / 2),
+        ("walk", 20.0, 0.0),
+        ("face", math.pi),
+        ("walk", 10.0, 0.0),
+        ("face", -math.pi / 2),
+        ("face", 0.0),
+        ("walk", 20.0, 0.0),
+        ("face", math.pi / 2),
+        ("walk", 20.0, 10.0),
+        ("face", 0.0),
+        ("walk", 40.0, 10.0),
+        ("face", math.pi / 2),
+        ("walk", 40.0, 30.0),
+        ("stand", 3.0),
+    ]
+    pol = NavCogPolicy()
+    log = run(pol, r, plan, scripted(moves))
+    around = [x for x in of(log, T.TURN) if x.instr.amount == 180.0]
+    assert pol.wrong_ways == 1 and pol.reroutes == 0
+    # 5 m back from the furthest progress (2 m into the third leg): 3 m down the second
+    assert around[0].pose.x == pytest.approx(20.0)
+    assert around[0].pose.y == pytest.approx(7.0, abs=DT + 1e-6)
+    # not heeded: repeated (as the heading now asks) 15 s later, on the first leg
+    assert len(around) == 2 and around[1].t - around[0].t == pytest.approx(15.0)
+    assert around[1].pose.y == pytest.approx(0.0) and around[1].pose.x < 20.0
+    texts = [x.instr.text() for x in _spoken(log) if x.t > around[1].t]
+    assert texts[0] == "Proceed 10 meters, and turn left"
+    assert "Turn left" in texts and "Turn right" in texts
+    assert texts.index("Turn left") < texts.index("Turn right")
+    assert len(of(log, T.VIBRATE_TURN_ONSET)) == 2 + 2 + 1
+    assert pol.done
+
+
+def test_an_estimate_lagging_behind_a_turn_just_made_does_not_undo_it() -> None:
+    """The walker turned north at the corner; the estimate stays 3.5 m back on the first
+    leg for a while (facing north): no step back, no turn around, no second turn."""
+    plan = long_l()
+    r = plan_route(plan, "a", "c")
+    samples = scripted([("walk", 40.0, 0.0), ("face", math.pi / 2), ("stand", 0.5)])
+    t = samples[-1][0]
+    lag = [(round(t + DT * (k + 1), 6), Pose(36.5, 0.3, math.pi / 2, 1), 0.0) for k in range(30)]
+    rest = scripted([("walk", 40.0, 20.0), ("stand", 3.0)], x=40.0, y=0.0, h=math.pi / 2)
+    t0 = lag[-1][0] + DT
+    samples += lag + [(round(t0 + ts, 6), p, s) for ts, p, s in rest]
+    pol = NavCogPolicy()
+    log = run(pol, r, plan, samples)
+    assert len(of(log, T.TURN)) == 1 and pol.wrong_ways == 0
+    forward = of(log, T.FORWARD)
+    assert forward[0].instr.then is not None  # "Proceed 40 meters, and turn left"
+    assert all(x.instr.then is None for x in forward[1:])  # the countdown only
+    assert [x.instr.type for x in _spoken(log) if x.t > of(log, T.TURN)[0].t] == [
+        T.POI_DISTANCE,
+        T.INFORMATION,
+    ]
+    assert pol.done and pol.reroutes == 0
+    # the tracker did go back to the first leg; the navigation stayed on the second
+    pol.reset(r, plan)
+    states = set()
+    for ts, pose, _ in samples:
+        pol.act(Observation(ts, pose))
+        if (ts, pose, 0.0) in lag:
+            states.add((pol.tracker.leg, pol.step_index))
+    assert states == {(0, 1)}
+
+
+# ---------------------------------------------------------------------------- not progressing
+def test_standing_still_after_proceed_repeats_it_every_15_s() -> None:
+    """A walker stopped at the start (at a wall ahead, say) facing the route for 30 s:
+    "Proceed 40 meters, and turn left" again at 15 s and 30 s."""
+    plan = long_l()
+    r = plan_route(plan, "a", "c")
+    log = run(NavCogPolicy(), r, plan, scripted([("stand", 31.0)]))
+    spoken = _spoken(log)
+    assert [x.t for x in spoken] == pytest.approx([0.0, 15.0, 30.0])
+    assert all(x.instr.text() == "Proceed 40 meters, and turn left" for x in spoken)
+
+
+def test_a_walker_stopping_on_the_way_hears_the_remaining_distance_15_s_later() -> None:
+    plan = long_l()
+    r = plan_route(plan, "a", "c")
+    samples = scripted([("walk", 12.0, 0.0), ("stand", 31.0), ("walk", 40.0, 0.0)])
+    log = run(NavCogPolicy(), r, plan, samples)
+    t_stop = _t_at(samples, lambda p: p.x >= 12.0 - 1e-9)
+    repeats = [x for x in of(log, T.FORWARD) if t_stop < x.t < t_stop + 31.0]
+    # the last progress mark (2 m steps) was passed at 12 m
+    assert [x.t - t_stop for x in repeats] == pytest.approx([15.0, 30.0], abs=DT + 1e-6)
+    assert all(x.instr.text() == "Proceed 25 meters, and turn left" for x in repeats)
+    assert all(x.instr.amount == pytest.approx(28.0) for x in repeats)
+    # walking on, the usual messages, and no more repeats
+    assert len(of(log, T.APPROACHING)) == 1 and len(of(log, T.TURN)) == 1
+
+
+def test_standing_still_facing_a_side_wall_asks_for_the_heading_at_15_s() -> None:
+    """Told to proceed, the walker turns to the wall beside it and stands: at 15 s it is
+    asked to turn back (repeated at 30 s); facing the route, "Proceed" again."""
+    plan = long_l()
+    r = plan_route(plan, "a", "c")
+    moves: list[Move] = [("stand", 1.0), ("face", math.pi / 2), ("stand", 31.0), ("face", 0.0)]
+    log = run(NavCogPolicy(), r, plan, scripted(moves))
+    spoken = _spoken(log)
+    assert spoken[0].t == 0.0 and spoken[0].instr.type is T.FORWARD
+    assert [x.t for x in spoken[1:3]] == pytest.approx([15.0, 30.0])
+    assert all(x.instr == Instruction(T.TURN, Direction.RIGHT, 90.0) for x in spoken[1:3])
+    k = log.index(of(log, T.VIBRATE_HEADING_REACHED)[0])
+    assert log[k + 1].instr.text() == "Proceed 40 meters, and turn left"
+
+
+@pytest.mark.parametrize("name", ["walk_route", "wrong_way", "standing"])
+def test_walking_back_and_stalls_are_deterministic(name: str) -> None:
+    plan = long_l()
+    r = plan_route(plan, "a", "c")
+    if name == "walk_route":
+        samples = walk_route(r, speed=1.3)
+    elif name == "wrong_way":
+        samples = scripted([("walk", 40.0, 0.0), ("face", math.pi), ("walk", 25.0, 0.0)])
+    else:
+        samples = scripted([("stand", 40.0)])
+    pol = NavCogPolicy()
+    assert run(pol, r, plan, samples) == run(pol, r, plan, samples)

@@ -63,7 +63,11 @@ class WalkConfig:
     floor [m]. NavCog announces arrival from the estimate (mean error about 1.8 m), and a
     cane user finds a door within a few metres, so 3 m counts as arrived."""
     stop_when_done: bool = True
-    """End when the policy says it is done (announced arrival) or the walker arrived."""
+    """End when the walker arrived, or ``after_done_s`` after the policy says it is done
+    (announced arrival)."""
+    after_done_s: float = 5.0
+    """A walker told it has arrived goes on for this long [s] looking for the door (the
+    announcement comes from the estimate, about 1.8 m off on average)."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +119,7 @@ def run_guided_walk(
     goal = route.goal
     loc_every = max(1, round(cfg.localizer_period_s / cfg.dt_s))
     arrived = False
+    done_at = math.inf
     t = 0.0
     i = 0
     for i in range(n_max):
@@ -127,7 +132,9 @@ def run_guided_walk(
             and math.hypot(pose.x - goal.x, pose.y - goal.y) <= cfg.arrive_radius_m
         ):
             arrived = True
-        if (arrived or getattr(policy, "done", False)) and cfg.stop_when_done:
+        if getattr(policy, "done", False) and done_at == math.inf:
+            done_at = t
+        if cfg.stop_when_done and (arrived or t >= done_at + cfg.after_done_s):
             break
         speaking = t < speech_end
         obs = Observation(t_s=t, estimate=estimate, speaking=speaking, speech_ends_s=speech_end)

@@ -7,12 +7,16 @@ the instructions to start now (:class:`Policy`).
 :class:`RouteTracker` projects an estimate onto a :class:`~pingnav.building.route.Route`:
 distance along the route, signed lateral offset, route heading and heading error, the
 current *leg* (a stretch between consecutive turns and floor changes), the distance left
-to the leg's end and to the next turn. Progress is kept monotone in the sense that noise
-cannot drag it back onto an earlier leg: the projection searches the current leg and a few
-legs ahead, and goes back to the previous leg only when the estimate is clearly there
-(farther than ``back_leg_m`` from the current and later legs and nearer to the previous
-one). Within the current leg the projection follows the estimate both ways, so walking the
-wrong way shows as falling progress and a heading error near 180 deg. A candidate far ahead
+to the leg's end and to the next turn. Progress is measured along the route as a whole
+(``Route.cum_m``) and kept monotone in the sense that noise cannot drag it back onto an
+earlier leg: the projection searches the current leg and a few legs ahead, and goes back
+to the previous leg (of the same floor) only when the estimate is clearly there: farther
+than ``back_leg_m`` from the current and later legs, and nearer to the previous one by more
+than ``back_margin_m``. It goes back one leg per update, so a walker returning along
+several legs is followed leg by leg. Within the current leg the projection follows the
+estimate both ways, so walking the wrong way shows as falling progress and a heading error
+near 180 deg (measured against the route at the walker's position, the previous leg's
+direction once the tracker is back on it). A candidate far ahead
 along the route is penalized by ``jump_weight`` times the part of its jump beyond
 ``max_jump_m`` (added to its distance), so that a corridor passing close to an earlier one
 (a U-shaped route) does not capture the estimate, while a localizer that jumps ahead is
@@ -159,8 +163,9 @@ class RouteTracker:
 
     ``plan`` supplies the corridor widths of the route's links (``DEFAULT_WIDTH_M`` where
     it is not given). ``legs_ahead`` legs after the current one are searched (NavCog checks
-    3 links); ``back_leg_m``, ``max_jump_m`` [m] and ``jump_weight`` [1] are explained in the
-    module docstring;
+    3 links); ``back_leg_m``, ``back_margin_m``, ``max_jump_m`` [m] and ``jump_weight`` [1]
+    are explained in the module docstring (the defaults, 5 m and no margin, are
+    conservative; :class:`~pingnav.planning.navcog.NavCogPolicy` uses 3 m and 1 m);
     ``vector_min_segments`` is the search size from which numpy is used instead of a
     plain loop (a loop is faster over the few segments of ordinary legs).
     """
@@ -172,6 +177,7 @@ class RouteTracker:
         *,
         legs_ahead: int = 3,
         back_leg_m: float = 5.0,
+        back_margin_m: float = 0.0,
         max_jump_m: float = 3.0,
         jump_weight: float = 0.25,
         vector_min_segments: int = 40,
@@ -179,6 +185,7 @@ class RouteTracker:
         self.route = route
         self.legs_ahead = int(legs_ahead)
         self.back_leg_m = float(back_leg_m)
+        self.back_margin_m = float(back_margin_m)
         self.max_jump_m = float(max_jump_m)
         self.jump_weight = float(jump_weight)
         self.vector_min_segments = int(vector_min_segments)
@@ -421,7 +428,7 @@ class RouteTracker:
         if dist > self.back_leg_m and k > 0 and self.legs[k - 1].part == self.legs[k].part:
             prev = self.legs[k - 1]
             pi, pt, pd, ps = self._search(x, y, prev.seg_lo, prev.seg_hi, math.inf)
-            if pd < dist:
+            if pd + self.back_margin_m < dist:
                 i, t, dist, s = pi, pt, pd, ps
         leg = self._seg_leg[i]
         self._leg = leg

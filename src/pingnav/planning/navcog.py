@@ -21,14 +21,30 @@ walks a small state machine over the route's steps (legs to walk, floor changes 
 - at a floor change the same distance triggers "Take the elevator to floor N"; the next
   leg starts when the estimate appears on floor N;
 - points of interest, landmarks and obstacles within 4 m ahead on the leg, at most once
-  per 20 s each; veering corrections; wrong-way detection; re-routing when off the route;
+  per 20 s each; veering corrections; re-routing when off the route;
+- the wrong way (BACK_DETECTION): more than ``back_detection_m`` back from the furthest
+  progress along the route, heading more than ``back_detection_heading_deg`` off the route
+  at the walker's position (near a corner, off the previous leg's direction too) for
+  ``back_detection_s``: "Make a u-turn" (TURN 180, counted in
+  :attr:`NavCogPolicy.wrong_ways`), also instead of a turn awaited; facing the route
+  again, "Proceed N meters[, and <turn>]";
+- walking back onto an earlier leg (the tracker back on it, more than ``back_leg_m``
+  behind the current leg's start, not heading along the current leg): the navigation steps
+  back to that leg, so the turn it missed is approached and commanded again; a walker
+  facing the wrong way there is left to the wrong-way rule, any other one is checked for
+  its heading and told to proceed;
+- REPEAT_ACTION: a turn or heading request not followed is repeated every
+  ``repeat_action_s``; walking a leg, after ``repeat_action_s`` with neither speech nor
+  progress (``progress_m`` along the route) "Proceed N meters[, and <turn>]" is repeated,
+  or the heading asked for when it is more than ``change_heading_deg`` off (rides are
+  left alone: waiting for and riding the elevator does not show in the estimate);
 - arrival within ``arrival_distance_m`` of the goal along the route: "You have arrived"
   and :attr:`NavCogPolicy.done`.
 
 As in NavCog, an update raises at most one of these events (checked in the order: heading
 request or turn awaited, proceed, wrong way, arrival / turn / floor change, approaching,
-countdown, landmarks, veering); "approaching" is not given on the last leg (the
-destination's distance and the arrival message cover it).
+countdown, landmarks, veering, repeat for want of progress); "approaching" is not given on
+the last leg (the destination's distance and the arrival message cover it).
 
 Speech never overlaps: while an utterance plays (``obs.speaking``, or the policy's own
 estimate of when its last utterance ends, by :meth:`Instruction.duration_s`) only
@@ -152,10 +168,27 @@ class NavCogConfig:
     back_detection_m: float = 5.0
     """BACK_DETECTION_THRESHOLD: walking back this far along the route is the wrong way."""
     back_detection_heading_deg: float = 120.0
-    """BACK_DETECTION_HEADING_THRESHOLD: ... when heading more than this off the route."""
+    """BACK_DETECTION_HEADING_THRESHOLD: ... when heading more than this off the route (at
+    the walker's position along the route) ..."""
+    back_detection_s: float = 2.0
+    """... for at least this long [s] (a filter of heading-estimate swings)."""
+    back_leg_m: float = 3.0
+    """The tracker goes back to the previous leg once the estimate is farther than this from
+    the current one ..."""
+    back_leg_margin_m: float = 1.0
+    """... and nearer to the previous leg by more than this (``RouteTracker``)."""
+    step_back_heading_deg: float = 45.0
+    """Back on an earlier leg (the tracker), the navigation steps back to it (the turn at its
+    end to be made again) unless the walker heads within this of the current leg's
+    direction (then the estimate is taken to lag behind a turn just made)."""
     repeat_action_s: float = 15.0
     """REPEAT_ACTION_TIME_INTERVAL: a turn or heading request not yet followed is repeated
-    after this long."""
+    after this long; and walking a leg, the policy is never silent for longer while the
+    walker makes no progress along it (``progress_m``): "Proceed N meters" is repeated (or
+    the heading asked for, when it is more than ``change_heading_deg`` off)."""
+    progress_m: float = 2.0
+    """Progress along the route counts in steps of this [m] (estimate jitter of a standing
+    walker is not progress)."""
     skip_turn_after_m: float = 3.0
     """A turn counts as done, without the heading-reached vibration, once the estimate has
     gone this far along the next leg (heading estimates may never come within 20 deg)."""
@@ -244,6 +277,8 @@ class NavCogPolicy:
         """True once "You have arrived" has been emitted."""
         self.reroutes = 0
         """Re-routes since :meth:`reset`."""
+        self.wrong_ways = 0
+        """Wrong-way detections ("turn around") since :meth:`reset`."""
         self.speed_mps = 0.0
         """The walking speed estimate of the last update [m/s]."""
 
@@ -279,6 +314,8 @@ class NavCogPolicy:
         """Landmarks announced and not left since (farther than the announce distance)."""
         self._speeds.clear()
         self._speech_end = -math.inf
+        self._said_t = -math.inf
+        """Onset of the policy's last utterance [s]."""
         self._queue: list[_Event] = []
         self._veer_last = -math.inf
         self._last_reroute = -math.inf
@@ -286,6 +323,7 @@ class NavCogPolicy:
         self._gen = 0
         self.done = False
         self.reroutes = 0
+        self.wrong_ways = 0
         self.speed_mps = 0.0
         self._arrival_queued = False
         self._load(route)
@@ -310,10 +348,16 @@ class NavCogPolicy:
     # ------------------------------------------------------------------ route set-up
     def _load(self, route: Route) -> None:
         assert self._plan is not None
+        c = self.config
         self._route = route
-        self._tracker = RouteTracker(route, self._plan, back_leg_m=self.config.back_detection_m)
+        self._tracker = RouteTracker(
+            route, self._plan, back_leg_m=c.back_leg_m, back_margin_m=c.back_leg_margin_m
+        )
         self._steps = self._tracker.steps
-        self._items = _route_items(self._plan, route, self._tracker, self.config)
+        self._leg_step = [i for i, st in enumerate(self._steps) if isinstance(st, Leg)]
+        """Per leg index, its index in ``_steps``."""
+        self._first_step = 0
+        self._items = _route_items(self._plan, route, self._tracker, c)
         self._step_i = -1
         self._new_step_state()
 
@@ -329,6 +373,14 @@ class NavCogPolicy:
         self._cmd_vibrate = False
         self._cmd_t = -math.inf
         self._max_s = -math.inf
+        """Furthest progress along the route since the leg started [m]."""
+        self._wrong_since: float | None = None
+        """Since when the heading has been more than ``back_detection_heading_deg`` off."""
+        self._prog_s = -math.inf
+        self._prog_t = -math.inf
+        """Progress mark (``progress_m`` steps) and when it was last passed [s]."""
+        self._stall_t = -math.inf
+        """When the last repeat for want of progress was asked for [s]."""
 
     def _start(
         self, t: float, e: Pose, tp: TrackPoint, out: list[Instruction], ev: list[_Event]
@@ -343,6 +395,7 @@ class NavCogPolicy:
             and steps[0].length_m < self.config.ignore_first_leg_m
         ):
             first = 1
+        self._first_step = first
         self._enter(first, t, e, tp, out, ev, after_turn=False)
 
     def _enter(
@@ -431,14 +484,23 @@ class NavCogPolicy:
             self._off_route(t, e, out, ev)
             return
         self._off_since = None
+        if tp.leg < leg.index and self._goes_back_to(tp, leg, e):
+            leg = self._step_back(tp.leg, tp)
         s = tp.s_m
         d = leg.end_m - s
-        if tp.leg == leg.index:
+        on_leg = tp.leg == leg.index
+        if on_leg:
             err = tp.heading_error_rad
         else:
             h = leg.heading_start_rad if tp.leg < leg.index else leg.heading_end_rad
             err = wrap_angle(e.heading_rad - h)
         abs_err = abs(err) / _RAD
+        # the heading against the route at the walker's position, for the wrong-way rule
+        if self._facing_back(e, tp):
+            if self._wrong_since is None:
+                self._wrong_since = t
+        else:
+            self._wrong_since = None
         if self._check_heading:
             self._check_heading = False
             if abs_err > c.change_heading_deg:
@@ -453,8 +515,14 @@ class NavCogPolicy:
                 self._cmd = None
                 self._activate(leg, t, tp, ev)
             else:
-                self._repeat(t, out, ev)
+                self._repeat(t, out, ev, err)
             return
+        if self._activated:
+            if s > self._max_s:
+                self._max_s = s
+            if s >= self._prog_s + c.progress_m:
+                self._prog_s = s
+                self._prog_t = t
         if self._waiting_turn:
             nh = leg.next_heading_rad if leg.next_heading_rad is not None else tp.route_heading_rad
             if abs(wrap_angle(e.heading_rad - nh)) / _RAD < c.adjust_heading_margin_deg:
@@ -466,18 +534,19 @@ class NavCogPolicy:
                 and abs(tp.heading_error_rad) / _RAD < c.approaching_heading_deg
             ):
                 self._enter(self._step_i + 1, t, e, tp, out, ev, after_turn=True)
+            elif self._wrong_way(t, s, on_leg):  # walked back along the leg instead of turning
+                self._waiting_turn = False
+                self._approached = False
+                self._turn_around(err, t, ev)
             else:
-                self._repeat(t, out, ev)
+                self._repeat(t, out, ev, err)
             return
         if not self._activated:
             if tp.distance_m < c.off_route_m:
                 self._activate(leg, t, tp, ev)
             return
-        if s > self._max_s:
-            self._max_s = s
-        # walking the wrong way
-        if self._max_s - s > c.back_detection_m and abs_err > c.back_detection_heading_deg:
-            self._request_heading(err, t, ev)
+        if self._wrong_way(t, s, on_leg):
+            self._turn_around(err, t, ev)
             return
         length = leg.length_m
         if leg.is_last:
@@ -531,7 +600,9 @@ class NavCogPolicy:
             return
         if self._announce(leg, t, e, s, ev):
             return
-        self._veer(t, tp, out, ev)
+        if self._veer(t, tp, out, ev):
+            return
+        self._stalled(leg, t, s, err, ev)
 
     # ------------------------------------------------------------------ rules
     def _next_mark(self, d: float) -> float:
@@ -543,42 +614,163 @@ class NavCogPolicy:
     def _activate(self, leg: Leg, t: float, tp: TrackPoint, ev: list[_Event]) -> None:
         """Start walking ``leg``: "Proceed N meters[, and <turn>]" (or the destination's
         distance on the last leg) and the first countdown mark."""
-        c = self.config
         self._activated = True
         s = max(tp.s_m, leg.start_m) if tp.on_route_floor else leg.start_m
         d = max(leg.end_m - s, 0.0)
-        if leg.is_last:
-            instr = Instruction(InstructionType.POI_DISTANCE, amount=d, subject=self._dest_name)
-        else:
-            then = None
-            if leg.turn is not None and c.no_andturn_distance_m < d < c.max_andturn_distance_m:
-                then = Instruction.turn(leg.turn.angle_deg, style="navcog")
-            instr = Instruction(InstructionType.FORWARD, Direction.AHEAD, d, then=then)
-        self._say(ev, t, _P_PROCEED, instr)
+        self._say(ev, t, _P_PROCEED, self._proceed(leg, d))
         self._mark = self._next_mark(d)
         self._max_s = s
+        self._prog_s, self._prog_t = s, t
 
-    def _request_heading(self, err: float, t: float, ev: list[_Event]) -> None:
-        """Ask for a turn towards the route's heading (``err`` = estimate - route, rad)."""
+    def _proceed(self, leg: Leg, d: float) -> Instruction:
+        """ "Proceed N meters[, and <turn>]" for ``d`` metres left of ``leg`` (on the last
+        leg "<destination> is in N meters")."""
+        c = self.config
+        if leg.is_last:
+            return Instruction(InstructionType.POI_DISTANCE, amount=d, subject=self._dest_name)
+        then = None
+        if leg.turn is not None and c.no_andturn_distance_m < d < c.max_andturn_distance_m:
+            then = Instruction.turn(leg.turn.angle_deg, style="navcog")
+        return Instruction(InstructionType.FORWARD, Direction.AHEAD, d, then=then)
+
+    def _heading_instruction(self, err: float) -> Instruction:
+        """A turn towards the route's heading (``err`` = estimate - route, rad)."""
         c = self.config
         a = abs(err) / _RAD
         direction = Direction.RIGHT if err > 0 else Direction.LEFT
         if a > c.turn_around_deg:
-            cmd = Instruction(InstructionType.TURN, direction, 180.0)
-        elif a > c.turn_side_deg:
-            cmd = Instruction(InstructionType.TURN, direction, 90.0)
-        else:
-            cmd = Instruction(InstructionType.SLIGHT_TURN, direction, a)
+            return Instruction(InstructionType.TURN, direction, 180.0)
+        if a > c.turn_side_deg:
+            return Instruction(InstructionType.TURN, direction, 90.0)
+        return Instruction(InstructionType.SLIGHT_TURN, direction, a)
+
+    def _request_heading(
+        self, err: float, t: float, ev: list[_Event], cmd: Instruction | None = None
+    ) -> None:
+        """Ask for a turn towards the route's heading (``err`` = estimate - route, rad), or
+        for ``cmd``; the leg goes on once the heading error is under the margin."""
+        if cmd is None:
+            cmd = self._heading_instruction(err)
         self._bearing = True
         self._cmd, self._cmd_vibrate, self._cmd_t = cmd, False, t
         self._say(ev, t, _P_HEADING, cmd)
 
-    def _repeat(self, t: float, out: list[Instruction], ev: list[_Event]) -> None:
+    def _repeat(
+        self, t: float, out: list[Instruction], ev: list[_Event], err: float | None = None
+    ) -> None:
+        """Repeat the pending command after ``repeat_action_s``: a turn as it was, a heading
+        request as the heading error ``err`` now asks."""
         if self._cmd is not None and t - self._cmd_t >= self.config.repeat_action_s:
             if self._cmd_vibrate:
                 out.append(_VIB_ONSET)
+            elif err is not None:
+                self._cmd = self._heading_instruction(err)
             self._cmd_t = t
             self._say(ev, t, _P_ACTION if self._cmd_vibrate else _P_HEADING, self._cmd)
+
+    def _wrong_way(self, t: float, s: float, on_leg: bool) -> bool:
+        """BACK_DETECTION: more than ``back_detection_m`` back from the furthest progress,
+        heading more than ``back_detection_heading_deg`` off the route for at least
+        ``back_detection_s`` (``on_leg``: the tracker is on the current step's leg)."""
+        c = self.config
+        since = self._wrong_since
+        return (
+            on_leg
+            and since is not None
+            and t - since >= c.back_detection_s - 1e-9
+            and self._max_s - s > c.back_detection_m
+        )
+
+    def _facing_back(self, e: Pose, tp: TrackPoint) -> bool:
+        """Heading more than ``back_detection_heading_deg`` off the route at the walker's
+        position (the tracker's leg). Within ``back_leg_m`` of that leg's start (the
+        corner, where the estimate cannot tell the legs apart) the previous leg's direction
+        counts too."""
+        c = self.config
+        lim = c.back_detection_heading_deg
+        if abs(tp.heading_error_rad) / _RAD > lim:
+            return True
+        k = tp.leg
+        if k <= 0 or self._leg_step[k - 1] < self._first_step:
+            return False
+        legs = self._tracker.legs
+        if tp.s_m > legs[k].start_m + c.back_leg_m or legs[k - 1].part != legs[k].part:
+            return False
+        return abs(wrap_angle(e.heading_rad - legs[k - 1].heading_end_rad)) / _RAD > lim
+
+    def _turn_around(self, err: float, t: float, ev: list[_Event]) -> None:
+        """The wrong way: "turn around" (TURN 180 deg, to the side ``err`` asks); the leg
+        goes on ("Proceed ...") once the walker faces the route."""
+        self.wrong_ways += 1
+        self._wrong_since = None
+        direction = Direction.RIGHT if err > 0 else Direction.LEFT
+        self._request_heading(err, t, ev, Instruction(InstructionType.TURN, direction, 180.0))
+
+    def _goes_back_to(self, tp: TrackPoint, leg: Leg, e: Pose) -> bool:
+        """The tracker is on an earlier leg than ``leg``, the current step: step back to it
+        when the walker is clearly back there (more than ``back_leg_m`` behind ``leg``'s
+        start; not so at a corner the tracker has not left yet), unless that leg is before
+        the first announced one or the walker heads along ``leg`` (the estimate lagging
+        behind a turn just made)."""
+        c = self.config
+        j = tp.leg
+        if self._check_heading or self._leg_step[j] < self._first_step:
+            return False
+        if leg.start_m - tp.s_m <= c.back_leg_m:
+            return False
+        if self._tracker.legs[j].part != leg.part:  # pragma: no cover - tracker keeps parts
+            return False
+        off = abs(wrap_angle(e.heading_rad - leg.heading_start_rad)) / _RAD
+        return off > c.step_back_heading_deg
+
+    def _step_back(self, j: int, tp: TrackPoint) -> Leg:
+        """Make the earlier leg ``j`` the current step again, its end turn still to make.
+
+        The furthest progress, the wrong-way and progress timers and a pending heading
+        request carry over (so the wrong-way rule measures from where the walker turned
+        back); a walker facing the wrong way is left to that rule, any other one is checked
+        for its heading and told to proceed (at this update)."""
+        keep = (
+            self._max_s,
+            self._wrong_since,
+            self._prog_s,
+            self._prog_t,
+            self._stall_t,
+            self._bearing,
+            self._cmd,
+            self._cmd_t,
+        )
+        self._step_i = self._leg_step[j]
+        self._new_step_state()  # (drops what the later step had waiting)
+        (
+            self._max_s,
+            self._wrong_since,
+            self._prog_s,
+            self._prog_t,
+            self._stall_t,
+            self._bearing,
+            self._cmd,
+            self._cmd_t,
+        ) = keep
+        self._activated = True
+        if not self._bearing:  # (a turn command of the later step is over)
+            self._cmd, self._cmd_t = None, -math.inf
+            behind = abs(tp.heading_error_rad) / _RAD > self.config.back_detection_heading_deg
+            self._check_heading = not behind
+        return self._tracker.legs[j]
+
+    def _stalled(self, leg: Leg, t: float, s: float, err: float, ev: list[_Event]) -> None:
+        """REPEAT_ACTION while walking a leg: after ``repeat_action_s`` without speech or
+        progress, repeat "Proceed N meters" (or ask for the heading when it is off)."""
+        c = self.config
+        quiet = max(self._prog_t, self._said_t, self._stall_t)
+        if t - quiet < c.repeat_action_s - 1e-9:
+            return
+        self._stall_t = t
+        if abs(err) / _RAD > c.change_heading_deg:
+            self._request_heading(err, t, ev)
+        else:
+            self._say(ev, t, _P_PROCEED, self._proceed(leg, max(leg.end_m - s, 0.0)))
 
     def _arrive(self, t: float, ev: list[_Event]) -> None:
         if not self._arrival_queued:
@@ -618,24 +810,26 @@ class NavCogPolicy:
                 near.discard(it.key)  # left behind: may be announced again after the interval
         return found
 
-    def _veer(self, t: float, tp: TrackPoint, out: list[Instruction], ev: list[_Event]) -> None:
+    def _veer(self, t: float, tp: TrackPoint, out: list[Instruction], ev: list[_Event]) -> bool:
+        """A veering correction when due (True when given)."""
         c = self.config
         if t - self._veer_last < c.veer_interval_s:
-            return
+            return False
         width = c.veer_narrow_width_m if tp.width_m < c.veer_narrow_link_m else c.veer_width_m
         off = tp.offset_m
         if abs(off) <= c.veer_offset_ratio * width:
-            return
+            return False
         err = tp.heading_error_rad / _RAD
         if not (c.veer_heading_min_deg <= abs(err) <= c.veer_heading_max_deg):
-            return
+            return False
         if (err > 0.0) != (off > 0.0):  # already heading back towards the route
-            return
+            return False
         self._veer_last = t
         out.append(_VIB_ONSET)
         direction = Direction.RIGHT if off > 0.0 else Direction.LEFT
         amount = min(abs(err), c.veer_amount_max_deg)
         self._say(ev, t, _P_VEER, Instruction(InstructionType.SLIGHT_TURN, direction, amount))
+        return True
 
     def _off_route(self, t: float, e: Pose, out: list[Instruction], ev: list[_Event]) -> None:
         """Re-plan from the estimate once it has been off the route long enough."""
@@ -701,6 +895,7 @@ class NavCogPolicy:
         if not (speaking or t < self._speech_end) and cands:
             chosen = cands.pop(0)
             out.append(chosen.instr)
+            self._said_t = t
             self._speech_end = t + chosen.instr.duration_s()
             self._spoken(chosen, t)
             cands = [x for x in cands if not _same(x, chosen)]
