@@ -9,10 +9,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from mapkit import make_plan
 from scipy import stats
 
 from pingnav.building.default import default_building
-from pingnav.building.model import FloorPlan
+from pingnav.building.model import FloorPlan, LinkKind
 from pingnav.building.raster import FloorRaster, floor_rasters
 from pingnav.building.route import plan_route, wrap_angle
 from pingnav.experiments.calibration import CalibrationConfig, simulate_walk
@@ -353,6 +354,97 @@ def test_walled_in_at_its_reaction_time_a_walker_walks_on_to_the_opening(
     assert w.pose.x > -15.0  # and went down the corridor to the east
 
 
+def test_a_turn_taken_too_early_into_a_wall_trails_the_wall_to_the_opening(
+    plan: FloorPlan,
+) -> None:
+    """Regression (route1, seed 1): the basement's lockers corridor (y = -15, 2 m wide) runs
+    east; the north corridor x = 30 opens on its left over x = 28.75..31.25. Told "Turn
+    left" at x = 21, the walker feels for the opening for 4 m, turns anyway at x ~ 25 and
+    faces the wall. It must not walk back west: it turns back east (its heading before the
+    turn), trails the wall and takes the turn where the cane finds the opening."""
+    w = Walker(plan, steady(), Pose(21.0, -15.0, 0.0, -1), np.random.default_rng(0))
+    poses = run(w, 25.0, {0: [Instruction(InstructionType.TURN, Direction.LEFT, 90.0)]})
+    retry = events(w, EventKind.TURN_RETRY)
+    assert len(retry) == 1 and retry[0].info["direction"] == "left"
+    assert retry[0].info["amount_deg"] == 90.0
+    onsets = events(w, EventKind.TURN_ONSET)
+    assert len(onsets) == 2
+    first_end = events(w, EventKind.TURN_END)[0]
+    assert poses[round(first_end.t_s / DT)].x < 28.5  # the first turn was too early
+    k_retry, k_onset = round(retry[0].t_s / DT), round(onsets[1].t_s / DT)
+    x_retry = poses[k_retry].x
+    back = events(w, EventKind.RECOVERED)[0]
+    assert back.t_s > retry[0].t_s
+    # it turned back east (not west) and trailed the wall, the turn still pending ...
+    for q in poses[round(back.t_s / DT) : k_onset]:
+        assert abs(wrap_angle(q.heading_rad)) < math.radians(30.0)
+    assert min(q.x for q in poses[k_retry:]) > x_retry - 0.2
+    # ... to the opening, where it turned left, up the north corridor
+    assert 28.75 < poses[k_onset].x < 31.25
+    assert 28.75 < w.pose.x < 31.25 and w.pose.y > -8.0
+    assert not events(w, EventKind.WAIT)
+
+
+def test_an_early_turn_with_no_opening_ahead_is_given_up_never_walked_back(
+    plan: FloorPlan,
+) -> None:
+    """Walking east along the basement's main corridor (3 m wide), told "Turn left" where
+    the left wall goes on to the corridor's end: it turns into the wall, turns back east,
+    trails the wall for at most TRAIL_SEARCH_M, gives the turn up and walks on east; it
+    never turns back west by itself while the way east is open."""
+    w = Walker(plan, steady(), Pose(26.0, 0.0, 0.0, -1), np.random.default_rng(0))
+    poses = run(w, 20.0, {0: [Instruction(InstructionType.TURN, Direction.LEFT, 90.0)]})
+    retry = events(w, EventKind.TURN_RETRY)
+    assert len(retry) == 1
+    gave_up = [e for e in events(w, EventKind.IGNORED) if e.info["reason"] == "no opening"]
+    assert len(gave_up) == 1
+    k_retry = round(retry[0].t_s / DT)
+    trail = poses[k_retry + 1 : round(gave_up[0].t_s / DT)]
+    assert 4.0 < trail[-1].x - poses[k_retry].x < 6.0
+    for q in poses[k_retry:]:
+        assert abs(wrap_angle(q.heading_rad)) < math.radians(120.0)
+    assert w.pose.x > 40.0
+    assert len(events(w, EventKind.TURN_ONSET)) == 1
+
+
+def test_a_turn_over_rotated_into_the_wall_at_the_opening_is_corrected_not_retried(
+    plan: FloorPlan,
+) -> None:
+    """Walking south down the first floor's x = -15 corridor into the main corridor (y = 0),
+    told "Turn left" at the junction, a vibration-reliant walker with no vibration turns
+    133 deg and faces the main corridor's north wall. The way it was told to take (east)
+    is open: it re-aligns with it at once (no wait, no turning back to trail the wall)."""
+    p = steady(vibration_reliance=1.0, vibration_wait_deg=30.0, reaction_mean_s=1.0)
+    w = Walker(plan, p, Pose(-15.0, 8.0, -math.pi / 2, 1), np.random.default_rng(0))
+    run(w, 20.0, {40: [Instruction(InstructionType.TURN, Direction.LEFT, 90.0)]})
+    end = events(w, EventKind.TURN_END)[0]
+    assert end.info["rotated_deg"] > 120.0
+    contact = next(e for e in events(w, EventKind.CANE_CONTACT) if e.t_s >= end.t_s)
+    assert contact.info["side"] == "ahead" and contact.t_s - end.t_s < 0.5
+    rec = next(e for e in events(w, EventKind.RECOVERED) if e.t_s > contact.t_s)
+    assert rec.t_s - contact.t_s < 2.0
+    assert -120.0 < rec.info["heading_change_deg"] < -45.0  # back to the right, toward east
+    assert not events(w, EventKind.WAIT) and not events(w, EventKind.TURN_RETRY)
+    assert w.pose.x > -8.0 and abs(w.pose.y) < 1.5
+
+
+def test_a_blocked_walker_goes_on_along_the_cross_corridor_not_back(plan: FloorPlan) -> None:
+    """Walking north up the basement's x = 30 corridor into the T-junction with the main
+    corridor (its north wall at y = 1.5), it stops at the wall and, with no instruction,
+    goes on by itself east or west, the free ways closest to where it walked, not back
+    south."""
+    p = steady(wall_wait_s=1.0)
+    w = Walker(plan, p, Pose(30.0, -8.0, math.pi / 2, -1), np.random.default_rng(0))
+    poses = run(w, 20.0)
+    wait = events(w, EventKind.WAIT)
+    assert len(wait) == 1
+    rec = next(e for e in events(w, EventKind.RECOVERED) if e.t_s > wait[0].t_s)
+    assert abs(rec.info["heading_change_deg"]) == pytest.approx(90.0, abs=25.0)
+    for q in poses[round(rec.t_s / DT) :]:
+        assert abs(wrap_angle(q.heading_rad - math.pi / 2)) < math.radians(120.0)
+    assert abs(w.pose.x - 30.0) > 6.0 and abs(w.pose.y) < 1.5
+
+
 def test_approaching_slows_the_walker(plan: FloorPlan) -> None:
     p = steady(approach_slow_factor=0.5, approach_slow_s=3.0)
     a = Walker(plan, p, Pose(-14.0, 0.0, 0.0, -1), np.random.default_rng(0))
@@ -420,6 +512,67 @@ def test_elevator_message_far_from_an_elevator_is_ignored(plan: FloorPlan) -> No
     run(w, 3.0, {0: [Instruction(InstructionType.INFORMATION, floor=3)]})
     assert w.pose.floor == -1
     assert events(w, EventKind.IGNORED)[0].info["reason"] == "no connector near"
+
+
+@pytest.mark.parametrize("heading", [math.pi, 0.0])
+def test_elevator_message_is_followed_within_reach_of_the_estimate(
+    plan: FloorPlan, heading: float
+) -> None:
+    """Regression (route1, seed 1): NavCog says "Take the elevator" when its estimate is
+    near the elevator; the walker itself may be 3-6 m away (here 6.5 m, walking toward it
+    or away). It walks to the door and rides, instead of walking past."""
+    w = Walker(plan, steady(), Pose(6.5, 0.5, heading, -1), np.random.default_rng(0))
+    run(w, 45.0, {0: [Instruction(InstructionType.INFORMATION, floor=3)]})
+    go = events(w, EventKind.TO_ELEVATOR)
+    assert len(go) == 1 and go[0].info["distance_m"] == pytest.approx(6.52, abs=0.01)
+    assert not go[0].info["remembered"]
+    enter = events(w, EventKind.ELEVATOR_ENTER)
+    assert enter and enter[0].info["via"] == "elevator" and enter[0].info["to_floor"] == 3
+    assert enter[0].t_s < 15.0  # it walked there (no time-out)
+    assert w.pose.floor == 3
+    assert not events(w, EventKind.IGNORED)
+
+
+def test_elevator_message_heard_out_of_reach_is_remembered_a_while(plan: FloorPlan) -> None:
+    """14 m from the elevator the message is out of reach, but remembered for
+    ELEVATOR_MEMORY_S: walking toward the elevator, the walker comes within reach 6 s later
+    and rides; walking away, it does not, and the request lapses."""
+    toward = Walker(plan, steady(), Pose(14.0, 0.0, math.pi, -1), np.random.default_rng(0))
+    run(toward, 40.0, {0: [Instruction(InstructionType.INFORMATION, floor=3)]})
+    assert events(toward, EventKind.IGNORED)[0].info["reason"] == "no connector near"
+    go = events(toward, EventKind.TO_ELEVATOR)
+    assert len(go) == 1 and go[0].info["remembered"]
+    assert 5.0 < go[0].t_s < 7.5 and go[0].info["distance_m"] <= 8.0
+    assert toward.pose.floor == 3
+
+    away = Walker(plan, steady(), Pose(14.0, 0.0, 0.0, -1), np.random.default_rng(0))
+    run(away, 60.0, {0: [Instruction(InstructionType.INFORMATION, floor=3)]})
+    assert not events(away, EventKind.TO_ELEVATOR)
+    assert away.pose.floor == -1  # back past the elevator after 10 s, it does not ride
+
+
+def test_walk_to_the_elevator_follows_the_corridor_round_a_corner() -> None:
+    """An L (2 m wide): the elevator e at (0, 0) at the foot of a corridor going north to
+    (0, 6), then west. From (-5, 6), 7.8 m away, the straight line to the door crosses the
+    wall; the walker goes along the corridor, round the corner, and never through a wall."""
+    lplan = make_plan(
+        [("e", 0, 0, 1), ("k", 0, 6, 1), ("w", -8, 6, 1), ("e2", 0, 0, 2), ("g", 8, 0, 2)],
+        [("e", "k"), ("k", "w"), ("e2", "g")],
+        connectors=[("e", "e2", LinkKind.ELEVATOR, 0.0)],
+        width=2.0,
+    )
+    w = Walker(lplan, steady(), Pose(-5.0, 6.0, 0.0, 1), np.random.default_rng(0))
+    poses = [w.pose]
+    sched = {0: [Instruction(InstructionType.INFORMATION, floor=2)]}
+    for k in range(400):
+        poses.append(w.step(DT, sched.get(k)))
+    enter = events(w, EventKind.ELEVATOR_ENTER)
+    assert enter and enter[0].t_s < 25.0  # walked there, well before the time-out
+    assert w.pose.floor == 2
+    on1 = np.array([(q.x, q.y) for q in poses if q.floor == 1])
+    fine = floor_rasters(lplan, 0.05)[1]
+    assert fine.segment_free(on1[:-1, 0], on1[:-1, 1], on1[1:, 0], on1[1:, 1]).all()
+    assert on1[:, 1].max() > 5.0 and on1[:, 0].max() < 1.1  # along the corridors
 
 
 # ---------------------------------------------------------------------- determinism, walls

@@ -153,7 +153,8 @@ class WalkerProfile:
     """Walking speed while re-aligning without stopping, as a share of the preferred one."""
     wall_wait_s: float = 3.0
     """With a wall across its path the walker stops and waits for an instruction this long
-    [s], then goes on by itself, the least-turning free way."""
+    [s], then goes on by itself, the free way closest to the heading it walked before
+    (back only if every other way is blocked)."""
 
     # ------------------------------------------------------------------ other instructions
     approach_slow_factor: float = 0.75

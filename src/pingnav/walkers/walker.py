@@ -15,15 +15,20 @@ What it does (the numbers are the :class:`~pingnav.walkers.profile.WalkerProfile
   +-``cane_sweep_deg``) look the floor raster up; a probe in a wall or obstacle is a
   cane contact. A wall met at a shallow angle (:data:`SHALLOW_COS`) is followed: the
   walker re-aligns with it (perpendicular to the gradient of the clearance field) turned
-  ``recovery_turn_deg`` away; met steeply, at a corner or an obstacle, it turns the least
-  that leaves :data:`WAY_ON_M` of free way, preferring the side away from it. It also
-  side-steps ``sidestep_m`` away. With probability ``contact_stop_prob`` it first stops
-  (exponential, ``contact_pause_mean_s``) and re-aligns on the spot; otherwise it does
-  so walking on at ``recovery_speed_factor`` of its pace. A wall across its path
+  ``recovery_turn_deg`` away; met steeply, at a corner or an obstacle, it turns to the
+  heading closest to the one it walked before (its direction of travel over the last
+  :data:`REF_HEADING_M`) that leaves :data:`WAY_ON_M` of free way, preferring the side
+  away from it. It also side-steps ``sidestep_m`` away. With probability
+  ``contact_stop_prob`` it first stops (exponential, ``contact_pause_mean_s``) and
+  re-aligns on the spot; otherwise it does so walking on at ``recovery_speed_factor`` of
+  its pace. A wall across its path
   (blocked ahead and at +-35 deg) makes it stop and wait ``wall_wait_s`` for an
-  instruction (FORWARD ends the wait), then go on by itself the least-turning free way.
-  No move ever enters a wall: each is checked against the raster's clearance (a body
-  radius of :data:`BODY_RADIUS_M`), sampled along the segment when it is long.
+  instruction (FORWARD ends the wait), then go on by itself the free way closest to the
+  heading it walked before (ties: the side of its general direction of travel over
+  :data:`TRAVEL_HEADING_M`). Choosing a way by itself, it thus never turns back (more than
+  120 deg) unless every other way is blocked. No move ever enters a wall: each is
+  checked against the raster's clearance (a body radius of :data:`BODY_RADIUS_M`),
+  sampled along the segment when it is long.
 - **Turn instructions** (TURN, DIAGONAL_TURN, SLIGHT_TURN with a direction and an amount
   in degrees): the user decides to turn a log-normal time after the instruction's onset
   (at least :data:`MIN_REACTION_S`, at most 3 SD above its mean). If a wall is still on
@@ -39,17 +44,27 @@ What it does (the numbers are the :class:`~pingnav.walkers.profile.WalkerProfile
   its vibration reaction time. A turn heard while another is pending or in progress
   replaces it. VIBRATE_TURN_ONSET makes a pending or announced turn start after the
   vibration reaction time.
+- **A turn taken too early**: a wall across its path within :data:`EARLY_TURN_M` after a
+  turn (up to :data:`EARLY_TURN_MAX_DEG`) ends means it turned before the opening. It
+  turns back, on the spot, to the free way closest to its heading before the turn (when
+  one is within :data:`TRAIL_MAX_DEG`: the corridor goes on), keeps the turn pending
+  (side and amount), trails the wall for at most :data:`TRAIL_SEARCH_M` and takes the turn
+  where the cane finds the opening beside it; finding none, it gives the turn up and
+  walks on (at most :data:`MAX_TURN_RETRIES` retries of one instruction).
 - **FORWARD** resumes walking if stopped and remembers an appended turn ("Proceed 15 m,
   and turn left"), which an anticipating user takes by itself where it finds the opening
   (the later "Turn left" is then ignored). **APPROACHING** and **OBSTACLE** slow it down
   for a while; **INFORMATION**, **LANDMARK** and **POI_DISTANCE** may make it stop briefly
   to listen.
 - **Elevator**: an INFORMATION instruction with ``floor`` set, within
-  :data:`ELEVATOR_REACH_M` of an elevator node (or else a stairs or escalator node) of the
-  plan's connectors on the walker's floor, makes it walk to the node, ride (standing; the
-  ``riding`` flag is set) for ``elevator_board_s + elevator_per_floor_s x floors`` (stairs:
-  ``stairs_per_floor_s x floors``), and appear at the connector's node on floor N facing
-  its freest direction. Without a connector near, it ignores the message.
+  :data:`ELEVATOR_REACH_M` of the nearest elevator node on the walker's floor (NavCog
+  speaks it when its *estimate* is near; without an elevator, within
+  :data:`STAIRS_REACH_M` of a stairs or escalator node), makes it walk to the node (straight
+  while that line is free, else along the free direction closest to the bearing), ride
+  (standing; the ``riding`` flag is set) for ``elevator_board_s + elevator_per_floor_s x
+  floors`` (stairs: ``stairs_per_floor_s x floors``), and appear at the connector's node on
+  floor N facing its freest direction. Heard out of reach, the request is remembered for
+  :data:`ELEVATOR_MEMORY_S`: coming within reach in that time, it goes and rides.
 - It never stops by itself for long: with nothing to hear it keeps walking.
 
 Every reaction is logged in :attr:`Walker.events` as a :class:`WalkerEvent`.
@@ -92,10 +107,50 @@ SHALLOW_COS = math.cos(math.radians(45.0))
 """A wall met within 45 deg of its direction is followed; met more steeply (a corner, a
 side corridor's wall), the walker turns the least that frees its way."""
 WAY_ON_M = 3.0
-"""Going on from a wall, a walker takes the least turn that leaves this much passable
-space ahead [m]."""
-ELEVATOR_REACH_M = 3.0
-"""An elevator (stairs) message is followed only within this distance of its node [m]."""
+"""Going on from a wall, a walker takes the way closest to the heading it walked before
+that leaves this much passable space ahead [m]."""
+ELEVATOR_REACH_M = 8.0
+"""An elevator message is followed within this distance [m] of the nearest elevator node on
+the walker's floor: NavCog speaks it when its *estimate* is near the elevator, and the true
+walker may then be 3-6 m away (localization error, and it walks on during the speech)."""
+STAIRS_REACH_M = 3.0
+"""Without an elevator in reach, the message is followed within this distance [m] of a
+stairs or escalator node."""
+ELEVATOR_MEMORY_S = 10.0
+"""An elevator message heard out of reach is remembered this long [s]: coming within reach
+in that time still makes the walker go and ride."""
+LIFT_LOOK_M = 1.5
+"""Walking to the elevator door, the walker heads straight for it while this much of that
+line [m] (or all of it, when nearer) is passable; else it follows the free direction
+closest to the bearing."""
+EARLY_TURN_M = 1.5
+"""A wall across its path met within this distance [m] of where a turn's rotation ended
+tells the walker it turned too early, ..."""
+TRAIL_FREE_M = 1.5
+"""... so it turns back to the free direction (passable this far [m]) closest to its
+heading before the turn (if one is within :data:`TRAIL_MAX_DEG` of it: the corridor goes
+on), keeping the turn pending, ..."""
+TRAIL_MAX_DEG = 45.0
+"""The way back may be at most this far [deg] from the heading before the turn."""
+EARLY_TURN_MAX_DEG = 120.0
+"""Only turns up to this amount [deg] are retried so (a sharper turn met by a wall was
+over-rotated, not early)."""
+TRAIL_SEARCH_M = 5.0
+"""... trails the wall at most this far [m], feeling for the opening on the instructed
+side beside it, and turns there (without finding it, it gives the turn up and walks on)."""
+MAX_TURN_RETRIES = 2
+"""At most this many such retries of one turn instruction."""
+REF_HEADING_M = 2.0
+"""The heading a walker "walked before" is its direction of travel over about this distance
+[m] (an exponential average), reset to the new heading when a turn ends."""
+TRAVEL_HEADING_M = 10.0
+"""Its general direction of travel, over about this distance [m] (turns included), breaks
+ties between free ways equally close to the heading it walked before."""
+REVERSE_RAD = math.radians(120.0)
+"""Choosing a way by itself, a walker turns back (more than this from the heading it walked
+before) only when every way less far round is blocked."""
+RAY_TOLERANCE_M = 0.1
+"""... even to a ray that may come this much closer to a wall than where it stands [m]."""
 SELF_TURN_MEMORY_S = 8.0
 """A turn instruction this soon after a self-initiated turn the same way is ignored [s]."""
 CONTACT_REFRACTORY_S = 1.2
@@ -148,10 +203,17 @@ class EventKind(StrEnum):
     """Slowing after approaching / obstacle (info: factor, duration_s)."""
     IGNORED = "ignored"
     """An instruction had no effect (info: type, reason)."""
+    TO_ELEVATOR = "to_elevator"
+    """Heading for a connector's door to ride to another floor (info: via, distance_m,
+    remembered: whether the message was heard earlier, out of reach)."""
     ELEVATOR_ENTER = "elevator_enter"
     """Entered a connector (info: via, from_floor, to_floor, ride_s)."""
     ELEVATOR_EXIT = "elevator_exit"
     """Left a connector on the new floor (info: via, floor)."""
+    TURN_RETRY = "turn_retry"
+    """A turn ended facing a wall across the path (it was taken too early): the walker turns
+    back toward its heading before the turn and trails the wall to the opening, the turn
+    pending (info: direction, amount_deg, retry)."""
 
 
 @dataclass(frozen=True)
@@ -196,14 +258,21 @@ class _Grid:
         return self.clear[r * self.cols + c]
 
     def ray(
-        self, x: float, y: float, ux: float, uy: float, max_m: float, min_clear_m: float = 0.0
+        self,
+        x: float,
+        y: float,
+        ux: float,
+        uy: float,
+        max_m: float,
+        min_clear_m: float = 0.0,
+        tolerance_m: float = 0.0,
     ) -> float:
         """Distance [m] from (x, y) along the unit vector (ux, uy), up to ``max_m``, that
         stays in free cells with at least ``min_clear_m`` of clearance (or, starting closer
-        to a wall than that, no closer than at the start)."""
+        to a wall than that, no closer than at the start less ``tolerance_m``)."""
         half = 0.5 * self.res
         start = self.at(x, y)
-        need = max(min(min_clear_m, start - 1e-6), half)
+        need = max(min(min_clear_m, start - 1e-6 - tolerance_m), half)
         slack = 1.5 * self.res
         d = 0.0
         while d < max_m:
@@ -313,20 +382,24 @@ class _Turn:
     __slots__ = (
         "amount_deg",
         "anticipate",
+        "h0",
         "heard_t",
         "pause_s",
         "pause_t",
         "rate",
         "reliant",
         "remaining",
+        "retries",
         "rotated",
         "search_from_m",
+        "search_m",
         "self_initiated",
         "sign",
         "start_t",
         "started",
         "stopping",
         "target_rad",
+        "trail",
     )
 
     def __init__(self) -> None:
@@ -342,6 +415,12 @@ class _Turn:
         self.started = False
         self.stopping = False
         self.search_from_m = -1.0
+        self.search_m = OPENING_SEARCH_M
+        self.trail = False
+        """A retry after turning too early: trailing the wall back to the opening."""
+        self.retries = 0
+        self.h0 = 0.0
+        """The heading when the rotation began [rad]."""
         self.target_rad = 0.0
         self.remaining = 0.0
         self.rate = 1.0
@@ -431,6 +510,18 @@ class Walker:
         self._self_turn: tuple[float, float] | None = None
         """(sign, onset time) of the last self-initiated turn."""
         self._lift: tuple[_ConnectorNode, _ConnectorNode] | None = None
+        self._lift_request: tuple[int, float] | None = None
+        """(floor, until when [s]) of an elevator message heard out of reach."""
+        self._lift_aim = math.nan
+        self._after_turn: tuple[float, float, float, float, int] | None = None
+        """(sign, amount_deg, heading before it, distance_m where it ended, retries) of the
+        last turn whose rotation ended, while an early turn may still show."""
+        self._ref_x = math.cos(self._h)
+        self._ref_y = math.sin(self._h)
+        """The direction of travel averaged over about :data:`REF_HEADING_M` of walking."""
+        self._travel_x = self._ref_x
+        self._travel_y = self._ref_y
+        """The same over about :data:`TRAVEL_HEADING_M`."""
         self._z: list[float] = []
         self._zi = 0
         self._pose = Pose(self._x, self._y, _wrap(self._h), self._floor)
@@ -630,7 +721,7 @@ class Walker:
         if mode in (_PAUSE, _CONTACT, _WAIT):
             self._listen_t = math.inf
             if mode == _WAIT:
-                self._start_recovery(self._way_on(), t)
+                self._go_on(t)
             elif mode == _CONTACT:
                 self._mode_until = t
             else:
@@ -650,13 +741,21 @@ class Walker:
         if floor == self._floor or floor not in self._grids:
             self._emit(t, EventKind.IGNORED, type="information", reason="no such floor")
             return
+        if not self._go_to_lift(floor, t):
+            # out of reach: remember it a while, the walker may be walking toward the door
+            self._lift_request = (floor, t + ELEVATOR_MEMORY_S)
+            self._emit(t, EventKind.IGNORED, type="information", reason="no connector near")
+
+    def _go_to_lift(self, floor: int, t: float, *, remembered: bool = False) -> bool:
+        """Head for the nearest elevator within :data:`ELEVATOR_REACH_M` (else stairs or
+        escalator within :data:`STAIRS_REACH_M`) that goes to ``floor``, if any."""
         best: tuple[int, float, _ConnectorNode, _ConnectorNode] | None = None
         rank = {LinkKind.ELEVATOR: 0, LinkKind.STAIRS: 1, LinkKind.ESCALATOR: 2}
         for c in self._connectors:
             if c.floor != self._floor:
                 continue
             d = math.hypot(c.x - self._x, c.y - self._y)
-            if d > ELEVATOR_REACH_M:
+            if d > (ELEVATOR_REACH_M if c.kind is LinkKind.ELEVATOR else STAIRS_REACH_M):
                 continue
             dest = next(
                 (o for o in self._connectors if o.group == c.group and o.floor == floor), None
@@ -667,21 +766,38 @@ class Walker:
             if best is None or key < best[:2]:
                 best = (key[0], key[1], c, dest)
         if best is None:
-            self._emit(t, EventKind.IGNORED, type="information", reason="no connector near")
-            return
+            return False
+        old = self._turn
+        if old is not None and old.started:
+            self._end_turn(t, "replaced")
+        self._emit(
+            t,
+            EventKind.TO_ELEVATOR,
+            via=best[2].kind.value,
+            distance_m=best[1],
+            remembered=remembered,
+        )
         self._turn = None
         self._announce = None
+        self._after_turn = None
+        self._lift_request = None
         self._lift = (best[2], best[3])
+        self._lift_aim = math.nan
         self._mode = _TO_LIFT
-        self._mode_until = t + 20.0
+        self._side_remaining = 0.0
+        # a safety net: whatever blocks it, it boards after this long
+        self._mode_until = t + 10.0 + 4.0 * best[1] / self._vpref
+        return True
 
     # ------------------------------------------------------------------ perception
-    def _opening(self, sign: float, amount_deg: float, free_m: float = OPENING_M) -> bool:
-        """Whether a probe from 0.5 m ahead toward the turn finds ``free_m`` of passable
-        space."""
+    def _opening(
+        self, sign: float, amount_deg: float, free_m: float = OPENING_M, ahead_m: float = 0.5
+    ) -> bool:
+        """Whether a probe from ``ahead_m`` ahead toward the turn finds ``free_m`` of
+        passable space."""
         g = self._grid
         c, s = math.cos(self._h), math.sin(self._h)
-        px, py = self._x + 0.5 * c, self._y + 0.5 * s
+        px, py = self._x + ahead_m * c, self._y + ahead_m * s
         a = self._h + sign * math.radians(min(max(amount_deg, 45.0), 90.0))
         ray = g.ray(px, py, math.cos(a), math.sin(a), free_m, BODY_RADIUS_M)
         return ray >= free_m
@@ -697,20 +813,65 @@ class Walker:
                 return False
         return True
 
-    def _way_on(self, *, prefer: float = 0.0, n_dirs: int = 16) -> float:
-        """The heading, of ``n_dirs``, that turns least while leaving :data:`WAY_ON_M` of
-        passable space ahead (ties: to the ``prefer`` side, +1 left, -1 right; the freest
-        heading if none does): where a walker stopped at a wall goes on."""
+    def _ref_heading(self) -> float:
+        """The heading the walker walked before [rad] (its recent direction of travel)."""
+        if self._ref_x * self._ref_x + self._ref_y * self._ref_y < 0.04:
+            return self._h
+        return math.atan2(self._ref_y, self._ref_x)
+
+    def _set_ref(self, h: float) -> None:
+        self._ref_x, self._ref_y = math.cos(h), math.sin(h)
+
+    def _way_on(
+        self,
+        *,
+        prefer: float = 0.0,
+        n_dirs: int = 16,
+        ref: float | None = None,
+        free_m: float = WAY_ON_M,
+        exclude_ahead_rad: float = 0.0,
+        fallback: bool = True,
+    ) -> float:
+        """Where a walker blocked by a wall goes on by itself: of ``n_dirs`` headings around
+        ``ref`` (by default the heading it walked before, :meth:`_ref_heading`), the one
+        closest to ``ref`` that leaves ``free_m`` of passable space ahead (ties: to the
+        ``prefer`` side, +1 left, -1 right, then the one closer to its general direction of
+        travel, then the smaller turn), leaving out those within
+        ``exclude_ahead_rad`` of the current heading. It thus turns back (more than 120 deg
+        from ``ref``) only when every other way is blocked. With no way free, the freest
+        heading (NaN if not ``fallback``)."""
         g = self._grid
-        best_h, best_key = math.nan, (math.inf, 0.0)
-        for k in range(n_dirs):
-            dh = _wrap(k * _TWO_PI / n_dirs)
-            h = self._h + dh
-            d = g.ray(self._x, self._y, math.cos(h), math.sin(h), WAY_ON_M, BODY_RADIUS_M)
-            key = (round(abs(dh), 6), 0.0 if dh * prefer > 0.0 else 1.0)
-            if d >= WAY_ON_M and key < best_key:
-                best_h, best_key = h, key
-        return best_h if math.isfinite(best_h) else self._freest_heading(exclude_back=False)
+        r = self._ref_heading() if ref is None else ref
+        step = _TWO_PI / n_dirs
+        x, y = self._x, self._y
+        tx, ty = self._travel_x, self._travel_y
+        front = int(REVERSE_RAD / step + 1e-9)  # headings up to 120 deg from ref
+        half = n_dirs // 2
+        # the ways ahead first; pressed against a wall, the raster's steps may hide them
+        # from a strict ray, so look again more leniently before turning back
+        for j0, j1, tol in ((0, front, 0.0), (0, front, RAY_TOLERANCE_M), (front + 1, half, 0.0)):
+            for j in range(j0, j1 + 1):
+                best_h, best_key = math.nan, (math.inf, math.inf, math.inf)
+                for dh in (0.0,) if j == 0 else (j * step, -j * step):
+                    if dh < -math.pi + 1e-9:
+                        continue  # the same heading as +pi
+                    h = r + dh
+                    turn = abs(_wrap(h - self._h))
+                    if turn < exclude_ahead_rad:
+                        continue
+                    c, s = math.cos(h), math.sin(h)
+                    key = (
+                        0.0 if dh * prefer > 0.0 else 1.0,
+                        round(-(c * tx + s * ty), 3),
+                        round(turn, 6),
+                    )
+                    if key < best_key and g.ray(x, y, c, s, free_m, BODY_RADIUS_M, tol) >= free_m:
+                        best_h, best_key = h, key
+                if math.isfinite(best_h):
+                    return best_h
+        if not fallback:
+            return math.nan
+        return self._freest_heading(exclude_back=False, exclude_ahead_rad=exclude_ahead_rad)
 
     def _freest_heading(self, *, exclude_back: bool, exclude_ahead_rad: float = 0.0) -> float:
         """The heading with the longest passable ray (16 directions; ties: the smallest
@@ -729,6 +890,12 @@ class Walker:
             if d > best_d or (d == best_d and abs(dh) < best_turn):
                 best_h, best_d, best_turn = h, d, abs(dh)
         return best_h
+
+    def _go_on(self, t: float) -> None:
+        """Stopped at a wall, go on by itself the free way closest to where it walked."""
+        target = self._way_on()
+        self._set_ref(target)
+        self._start_recovery(target, t)
 
     def _start_recovery(self, target_h: float, t: float, *, walking: bool = False) -> None:
         """Rotate to ``target_h`` (on the spot, or walking on when ``walking``) and make the
@@ -750,10 +917,12 @@ class Walker:
             self._stuck = 0
         self._contact_x, self._contact_y = self._x, self._y
         if self._stuck >= 2:
-            # contact after contact on the spot: turn to the freest other way, in place
+            # contact after contact on the spot: turn, in place, to the free way closest to
+            # the heading it walked (not the one it is stuck in)
             self._v = 0.0
             self._side_remaining = 0.0
-            target = self._freest_heading(exclude_back=False, exclude_ahead_rad=math.pi / 3)
+            target = self._way_on(n_dirs=24, exclude_ahead_rad=math.pi / 3)
+            self._set_ref(target)
             self._start_recovery(target, t)
             return
         p = self.profile
@@ -762,6 +931,15 @@ class Walker:
             if tr is not None and not tr.started:
                 # the wall at the end of the corridor is the cue for the turn it was told of
                 self._start_turn(tr, t, anticipated=True)
+                return
+            at = self._after_turn
+            if (
+                tr is None
+                and at is not None
+                and self._distance - at[3] <= EARLY_TURN_M
+                and at[4] < MAX_TURN_RETRIES
+                and self._retry_turn(t, at)
+            ):
                 return
             # a wall across the path: stop and wait for an instruction
             self._v = 0.0
@@ -810,6 +988,49 @@ class Walker:
             self._start_recovery(self._rec_target, t, walking=True)
 
     # ------------------------------------------------------------------ turns
+    def _retry_turn(self, t: float, at: tuple[float, float, float, float, int]) -> bool:
+        """The turn just made ends at a wall across the path. If the way it was told to
+        take is open within :data:`TRAIL_MAX_DEG` of the intended heading, the walker only
+        over- or under-rotated at the opening: it re-aligns with that way. Else it turned
+        too early: it turns back, on the spot, to the free way closest to the heading
+        before the turn, and keeps the turn pending: trailing the wall, it takes it where
+        the cane finds the opening on the instructed side. False (nothing done) when the
+        way it came from does not go on either."""
+        sign, amount, h0, _, retries = at
+        self._after_turn = None
+        lim = math.radians(TRAIL_MAX_DEG)
+        want = h0 + sign * math.radians(amount)
+        fix = self._way_on(ref=want, n_dirs=24, fallback=False)
+        if abs(_wrap(fix - want)) <= lim:
+            # not early: it is at the opening and only turned too far (or not far enough)
+            # into its edge: it re-aligns with the way it was told to take
+            self._v = 0.0
+            self._side_remaining = 0.0
+            self._set_ref(fix)
+            self._start_recovery(fix, t)
+            return True
+        target = self._way_on(ref=h0, n_dirs=24, free_m=TRAIL_FREE_M, fallback=False)
+        if not abs(_wrap(target - h0)) <= lim:
+            return False
+        self._v = 0.0
+        self._side_remaining = 0.0
+        tr = self._new_turn(sign, amount, t, t, self_initiated=False)
+        tr.trail = True
+        tr.retries = retries + 1
+        tr.search_m = TRAIL_SEARCH_M
+        tr.pause_s = 0.0
+        tr.anticipate = False
+        self._set_ref(target)
+        self._emit(
+            t,
+            EventKind.TURN_RETRY,
+            direction="left" if sign > 0 else "right",
+            amount_deg=amount,
+            retry=tr.retries,
+        )
+        self._start_recovery(target, t)
+        return True
+
     def _end_turn(self, t: float, cause: str) -> None:
         tr = self._turn
         if tr is None:
@@ -826,6 +1047,8 @@ class Walker:
     def _start_turn(self, tr: _Turn, t: float, *, anticipated: bool) -> None:
         tr.started = True
         tr.start_t = t
+        tr.h0 = self._h
+        self._after_turn = None
         if self._mode != _WALK:
             self._mode = _WALK
             self._mode_until = math.inf
@@ -870,7 +1093,7 @@ class Walker:
                 self._start_recovery(self._rec_target, t0)
                 mode = _RECOVER
             elif mode == _WAIT and t0 >= self._mode_until:
-                self._start_recovery(self._way_on(), t0)
+                self._go_on(t0)
                 mode = _RECOVER
             elif mode == _TO_LIFT and t0 >= self._mode_until:
                 self._enter_lift(t0)
@@ -878,6 +1101,14 @@ class Walker:
             elif mode == _RIDE and t0 >= self._mode_until:
                 self._exit_lift(t0)
                 mode = _WALK
+
+        # ---- an elevator message heard out of reach: go once in reach
+        lr = self._lift_request
+        if lr is not None and mode != _TO_LIFT and mode != _RIDE:
+            if t0 > lr[1] or lr[0] == self._floor:
+                self._lift_request = None
+            elif self._go_to_lift(lr[0], t0, remembered=True):
+                mode = _TO_LIFT
 
         # ---- a pending turn: anticipation, pause, onset
         tr = self._turn
@@ -895,18 +1126,25 @@ class Walker:
                     and self._opening(tr.sign, tr.amount_deg)
                 ):
                     self._start_turn(tr, t0, anticipated=True)
-                elif tr.start_t < t1 and mode != _PAUSE:
+                elif tr.start_t < t1 and mode != _PAUSE and (mode == _WALK or not tr.trail):
                     at = max(tr.start_t, t0)
                     go = True
                     if mode == _WALK and tr.pause_t == math.inf:  # not yet paused
+                        # trailing back after an early turn, it wants the opening beside it
+                        ahead = 0.0 if tr.trail else 0.5
                         if tr.search_from_m < 0.0:
-                            if not self._opening(tr.sign, tr.amount_deg, SIDE_WALL_M):
+                            if not self._opening(tr.sign, tr.amount_deg, SIDE_WALL_M, ahead):
                                 # a wall on that side: walk on, feeling for the opening
                                 tr.search_from_m = self._distance
                                 go = False
-                        elif self._distance - tr.search_from_m < OPENING_SEARCH_M and not (
-                            self._opening(tr.sign, tr.amount_deg, SIDE_WALL_M)
-                        ):
+                        elif self._distance - tr.search_from_m < tr.search_m:
+                            if self._opening(tr.sign, tr.amount_deg, SIDE_WALL_M, ahead):
+                                at = t0
+                            else:
+                                go = False
+                        elif tr.trail:  # no opening after all: give the turn up, walk on
+                            self._turn = None
+                            self._emit(t0, EventKind.IGNORED, type="turn", reason="no opening")
                             go = False
                         else:
                             at = t0
@@ -919,7 +1157,8 @@ class Walker:
                     if go:
                         self._start_turn(tr, at, anticipated=False)
                 mode = self._mode
-            if tr.started:
+                tr = self._turn  # None if it gave the turn up
+            if tr is not None and tr.started:
                 a = tr.start_t if tr.start_t > t0 else t0
                 ang = tr.rate * (t1 - a)
                 if ang >= tr.remaining:
@@ -936,6 +1175,16 @@ class Walker:
                     else:
                         cause = "own"
                     self._end_turn(te, cause)
+                    # it now walks the new way; a wall across it soon shows an early turn
+                    self._set_ref(self._h)
+                    if tr.amount_deg <= EARLY_TURN_MAX_DEG:
+                        self._after_turn = (
+                            tr.sign,
+                            tr.amount_deg,
+                            tr.h0,
+                            self._distance,
+                            tr.retries,
+                        )
                     tr = None
                 else:
                     rot = tr.sign * ang
@@ -1012,6 +1261,17 @@ class Walker:
                 c0 = g.at(self._x, self._y)
                 ok = (c1 >= BODY_RADIUS_M or c1 >= c0) and g.segment_free(self._x, self._y, nx, ny)
             if ok:
+                if self._mode == _WALK and not turning and d > 0.0:
+                    # the direction of travel, averaged over about REF_HEADING_M
+                    ux, uy = (nx - self._x) / d, (ny - self._y) / d
+                    k = d * (1.0 / REF_HEADING_M)
+                    if k > 1.0:
+                        k = 1.0
+                    self._ref_x += k * (ux - self._ref_x)
+                    self._ref_y += k * (uy - self._ref_y)
+                    k = d * (1.0 / TRAVEL_HEADING_M)
+                    self._travel_x += k * (ux - self._travel_x)
+                    self._travel_y += k * (uy - self._travel_y)
                 self._x, self._y = nx, ny
                 moved = d
             else:
@@ -1100,7 +1360,23 @@ class Walker:
         if dist < 0.35:
             self._enter_lift(t)
             return 0.0, 0.0
-        err = _wrap(math.atan2(dy, dx) - self._h)
+        aim = math.atan2(dy, dx)
+        look = min(dist, LIFT_LOOK_M)
+        g = self._grid
+        if g.ray(self._x, self._y, dx / dist, dy / dist, look, BODY_RADIUS_M) < look:
+            # the straight line is blocked: along the free direction closest to the bearing
+            # (kept while it stays free and within 90 deg of it)
+            prev = self._lift_aim
+            if not (
+                math.isfinite(prev)
+                and abs(_wrap(prev - aim)) < 0.5 * math.pi
+                and g.ray(self._x, self._y, math.cos(prev), math.sin(prev), look, BODY_RADIUS_M)
+                >= look
+            ):
+                prev = self._way_on(ref=aim, free_m=look)
+            aim = prev
+        self._lift_aim = aim
+        err = _wrap(aim - self._h)
         step = 1.5 * self._omega * dt_s
         rot = err if abs(err) <= step else math.copysign(step, err)
         target = 0.6 * self._vpref if abs(err) < math.radians(20.0) else 0.0
@@ -1139,6 +1415,9 @@ class Walker:
         self._grid = self._grids[dest.floor]
         self._x, self._y = dest.x, dest.y
         self._h = self._freest_heading(exclude_back=False)
+        self._set_ref(self._h)
+        self._travel_x, self._travel_y = self._ref_x, self._ref_y
+        self._after_turn = None
         self._mode = _WALK
         self._mode_until = math.inf
         self._v = 0.0
