@@ -54,6 +54,6 @@ def test_cli_cohort_generate(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     )
     assert code == 0
     m = json.loads((tmp_path / "c" / "metrics.json").read_text())
-    assert m["n_users"] == 1 and m["n_walks"] == 3
+    assert m["n_users"] == 1 and m["n_walks"] == 5
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == m
     assert load_dataset(tmp_path / "c").n_samples == m["n_samples"]

@@ -326,11 +326,12 @@ def cohort() -> None:
     "--repeats",
     type=int,
     default=None,
-    help="Sessions of the three routes per user (default: the CohortConfig default).",
+    help="Times each user walks the route sequence (route1, route2, route3, route1, route2); default 1.",
 )
 def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> None:
     """Simulate the cohort: users from the study population walk the embedded building's
-    three routes under NavCog's rules with the localizer in the loop; stored at 0.5 s.
+    routes (route1, route2, route3, then route1 and route2 again) under NavCog's rules
+    with the localizer in the loop; stored at 0.5 s (9 users: about 2 h, 17,000 samples).
 
     Writes the dataset (OUT/manifest.json, samples.parquet, instructions.parquet) and
     OUT/metrics.json (n_users, n_walks, duration_s, n_samples,

@@ -1,7 +1,7 @@
 """The simulated cohort: a dataset like the paper's study (9 users, three routes each).
 
 Users are drawn from the study population (one guide-dog user among nine), each walks
-the embedded building's three routes (``repeats`` times) guided by NavCog's rules with the
+the embedded building's routes (three, then routes 1 and 2 again) guided by NavCog's rules with the
 phone's sensors and the particle-filter localizer in the loop. Walks are recorded at the
 loop's 0.1 s and stored resampled to the paper's 0.5 s.
 
@@ -35,10 +35,12 @@ class CohortConfig:
     """Number of simulated users (the paper: 9)."""
     guide_dog_users: int = 1
     """How many of them walk with a guide dog (the paper: 1)."""
-    routes: tuple[str, ...] = ("route1", "route2", "route3")
-    """Routes each user walks, in order."""
+    routes: tuple[str, ...] = ("route1", "route2", "route3", "route1", "route2")
+    """Routes each user walks, in order: the three study routes, then routes 1 and 2
+    again (about 2 h and 15,000 samples at 0.5 s for 9 users, as in the paper; the
+    paper's protocol adapts on routes 1-2 and tests on route 3)."""
     repeats: int = 1
-    """Sessions: each user walks the routes this many times."""
+    """Each user walks the sequence of ``routes`` this many times."""
     sample_period_s: float = 0.5
     """Stored sample period [s] (the paper's 0.5 s)."""
     walk: WalkConfig = field(default_factory=lambda: WalkConfig(max_time_s=600.0))
@@ -57,7 +59,7 @@ def generate_cohort(
 
     plan = default_building()
     rasters = shared_rasters(plan)
-    routes = {name: plan_route(plan, *ROUTES[name]) for name in cfg.routes}
+    routes = {name: plan_route(plan, *ROUTES[name]) for name in dict.fromkeys(cfg.routes)}
     root = np.random.SeedSequence(cfg.seed)
     user_seqs = root.spawn(cfg.n_users)
     dog_users = set(range(cfg.n_users - cfg.guide_dog_users, cfg.n_users))
@@ -75,7 +77,7 @@ def generate_cohort(
         profile = sample_profile(np.random.default_rng(s_profile), aid=aid)
         users[uid] = UserInfo(uid, profile.to_dict(), {"mobility_aid": aid})
         k = 0
-        for rep in range(cfg.repeats):
+        for _rep in range(cfg.repeats):
             for name in cfg.routes:
                 route = routes[name]
                 sw, ss, sl = s_walks[k].spawn(3)
@@ -86,7 +88,7 @@ def generate_cohort(
                 sensors = PhoneSensors(plan, sensor_cfg, np.random.default_rng(ss))
                 loc = Localizer(plan, sensor_cfg, np.random.default_rng(sl), start=start)
                 log = run_guided_walk(plan, route, walker, NavCogPolicy(), sensors, loc, cfg.walk)
-                wid = f"{uid}-s{rep + 1}-{name}"
+                wid = f"{uid}-w{k}-{name}"
                 walks.append(_walk_of(log, wid, uid, name))
                 errors.append(float(log.metrics["localization_error_mean_m"]))
                 arrived += bool(log.arrived)
@@ -104,7 +106,8 @@ def generate_cohort(
             "format": "simulated-cohort",
             "seed": cfg.seed,
             "policy": "navcog",
-            "routes": {n: list(ROUTES[n]) for n in cfg.routes},
+            "routes": {n: list(ROUTES[n]) for n in dict.fromkeys(cfg.routes)},
+            "walk_order": list(cfg.routes),
         },
         assumptions=[
             "simulated users (pingnav.walkers) guided by NavCog's rules, localizer in the loop",
