@@ -326,7 +326,7 @@ def cohort() -> None:
     "--repeats",
     type=int,
     default=None,
-    help="Times each user walks the route sequence (route1, route2, route3, route1, route2); default 1.",
+    help="Times each user walks the route sequence (1, 2, 3, 1, 2); default 1.",
 )
 def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> None:
     """Simulate the cohort: users from the study population walk the embedded building's
