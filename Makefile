@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_walker.py --out benchmarks/out
 	$(BIN)/python benchmarks/bench_localizer.py --out benchmarks/out
 	$(BIN)/python benchmarks/bench_guided_walk.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_cohort.py --out benchmarks/out
 
 clean:
 	rm -rf $(VENV) out benchmarks/out .pytest_cache .mypy_cache .ruff_cache
