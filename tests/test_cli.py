@@ -149,3 +149,17 @@ def test_walkers_calibrate(
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert {"real", "simulated"} <= set(m)
     assert (tmp_path / "calibration.png").stat().st_size > 10_000
+
+
+def test_analyze_on_a_small_cohort(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pingnav.data.cohort import CohortConfig, generate_cohort
+    from pingnav.data.schema import save_dataset
+
+    ds, _ = generate_cohort(CohortConfig(n_users=3, guide_dog_users=0, routes=("route1", "route2")))
+    save_dataset(ds, tmp_path / "ds")
+    code, out, _ = run(capsys, "analyze", str(tmp_path / "ds"), "--out", str(tmp_path / "an"))
+    assert code == 0 and "3 users" in out
+    m = json.loads((tmp_path / "an" / "metrics.json").read_text())
+    assert m["n_users"] == 3 and "reaction_s/all_turns" in m["tests"]
+    code, _, err = run(capsys, "analyze", str(tmp_path / "nope"), "--out", str(tmp_path / "an2"))
+    assert code == 2 and "no such dataset folder" in err

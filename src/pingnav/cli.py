@@ -364,6 +364,49 @@ def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> 
     click.echo(json.dumps(metrics))
 
 
+# ---------------------------------------------------------------------------- analyze
+@cli.command()
+@click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Folder for the outputs.",
+)
+@click.option(
+    "--pose",
+    type=click.Choice(["auto", "true", "est"]),
+    default="auto",
+    show_default=True,
+    help="Poses to analyse (auto: true where known).",
+)
+@click.option(
+    "--window",
+    "window_s",
+    type=float,
+    default=6.0,
+    show_default=True,
+    help="Window after instruction onset [s].",
+)
+@click.option("--alpha", type=float, default=0.05, show_default=True, help="Significance level.")
+def analyze(dataset: Path, out: Path, pose: str, window_s: float, alpha: float) -> None:
+    """The paper's formative analysis of how users differ, on DATASET (a dataset folder).
+
+    Per user and instruction type: speed after onset, speed change, angular speed; turn
+    sub-events (I_S, I_E, T_S, I_H, T_E) and their timing; Shapiro-Wilk, then ANOVA or
+    Kruskal-Wallis with the participant as factor. Writes OUT/metrics.json, report.md,
+    per_user_bars.png, subevent_boxplots.png, speed_around_turn.png, turns.csv and
+    config.json.
+    """
+    from pingnav.data.schema import load_dataset
+    from pingnav.experiments.formative import run_formative
+
+    ds = load_dataset(dataset)
+    m = run_formative(ds, out, pose=pose, window_s=window_s, alpha=alpha)
+    click.echo((out / "report.md").read_text(encoding="utf-8"))
+    click.echo(f"{m['n_users']} users, {m['n_turns']['found']} turns; outputs in {out}")
+
+
 # ---------------------------------------------------------------------------- walkers
 def _default_data(*parts: str) -> Path:
     import os
