@@ -26,10 +26,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import shapely
 from scipy.spatial import cKDTree
 
 from pingnav.building.model import LANDMARK_TYPES, FloorPlan
+from pingnav.building.raster import FloorRaster
 
 
 @dataclass(frozen=True)
@@ -209,17 +209,13 @@ class EgoFeatures:
     def _build(self, level: int) -> _FloorTable:
         b = self.bins
         res = b.raster_m
-        walk = self.plan.walkable(level)
         r_max = b.ring_edges_m[-1]
-        minx, miny, maxx, maxy = walk.bounds
-        origin = np.array([math.floor(minx / res) * res - res, math.floor(miny / res) * res - res])
-        cols = math.ceil((maxx - origin[0]) / res) + 2
-        rows = math.ceil((maxy - origin[1]) / res) + 2
+        raster = FloorRaster.from_plan(self.plan, level, res)
+        origin = np.array(raster.origin)
+        rows, cols = raster.shape
         cx = origin[0] + (np.arange(cols) + 0.5) * res
         cy = origin[1] + (np.arange(rows) + 0.5) * res
-        gx, gy = np.meshgrid(cx, cy)
-        shapely.prepare(walk)
-        free = shapely.contains_xy(walk, gx, gy)
+        free = raster.free
         occupied = ~free
         pad = math.ceil(r_max / res) + 2
         occ_p = np.pad(occupied, pad, constant_values=True)
