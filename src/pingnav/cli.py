@@ -39,7 +39,10 @@ def demo(out: Path) -> None:
 
     Plans the study's three routes (route1: basement to third floor, route2: third to
     first, route3: first back to the basement), draws each on the building
-    (OUT/route1.png, ...), writes OUT/routes.json and prints each route's instructions.
+    (OUT/route1.png, ...), writes OUT/routes.json and prints each route's instructions;
+    then runs one guided walk of a simulated cane user on route1 under NavCog's rules
+    with the localizer in the loop (OUT/walk_route1/: trajectory, instructions, plot,
+    metrics.json).
     """
     from pingnav.building.default import ROUTES, default_building
     from pingnav.building.draw import draw_plan, save_figure
@@ -61,6 +64,16 @@ def demo(out: Path) -> None:
     summary["total_length_m"] = round(sum(r["length_m"] for r in summary["routes"].values()), 3)
     write_json_atomic(out / "routes.json", summary)
     click.echo(f"total {summary['total_length_m']:.1f} m; figures and routes.json in {out}")
+
+    from pingnav.experiments.simulate import SimulateConfig, run_simulate
+
+    click.echo("guided walk: a simulated cane user on route1 under NavCog's rules (seed 0)")
+    m = run_simulate(SimulateConfig(route="route1", seed=0), out / "walk_route1")
+    click.echo(
+        f"  arrived {m['arrived']} in {m['duration_s']:.0f} s, walked {m['path_length_m']:.0f} m, "
+        f"{m['n_spoken']} spoken instructions, localization error "
+        f"{m['localization_error_mean_m']:.2f} m; outputs in {out / 'walk_route1'}"
+    )
 
 
 # ---------------------------------------------------------------------------- building
