@@ -41,6 +41,8 @@ def test_demo_writes_figures_and_routes(tmp_path: Path, capsys: pytest.CaptureFi
     assert routes["total_length_m"] == pytest.approx(
         sum(r["length_m"] for r in routes["routes"].values())
     )
+    walk = json.loads((tmp_path / "walk_route1" / "metrics.json").read_text())
+    assert walk["arrived"] is True and "guided walk" in out
 
 
 def test_route_json(capsys: pytest.CaptureFixture[str]) -> None:
