@@ -17,17 +17,21 @@ def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
 
 
 def test_help_on_every_command(capsys: pytest.CaptureFixture[str]) -> None:
-    for cmd in (
-        [],
-        ["demo"],
-        ["route"],
-        ["building"],
-        ["building", "show"],
-        ["building", "info"],
-        ["building", "convert"],
-    ):
+    from pingnav.cli import cli
+
+    def walk(group: object, path: list[str]) -> list[list[str]]:
+        out = [path]
+        for name, sub in getattr(group, "commands", {}).items():
+            out += walk(sub, [*path, name])
+        return out
+
+    commands = walk(cli, [])
+    assert (
+        ["simulate"] in commands and ["cohort", "generate"] in commands and ["analyze"] in commands
+    )
+    for cmd in commands:
         code, out, _ = run(capsys, *cmd, "--help")
-        assert code == 0 and "Usage:" in out
+        assert code == 0 and "Usage:" in out, cmd
 
 
 def test_demo_writes_figures_and_routes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
