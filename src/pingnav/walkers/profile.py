@@ -93,7 +93,9 @@ class WalkerProfile:
     pause_prob: float = 0.33
     """Probability of stopping before a turn (the paper's P1 "pauses before turning")."""
     pause_mean_s: float = 1.2
-    """Mean length of such a pause [s] (exponential): the user stops once it has decided
+    """Mean length of such a pause [s] (log-normal, CV 0.5, at most 2.5 x the mean, not
+    exponential: a heavy tail made the within-user spread of the observed reaction far
+    larger than the paper's SD of 1.08 s): the user stops once it has decided
     to turn (and found the opening), hesitates, then rotates, so the pause lengthens the
     observed reaction (the paper's P1 "pauses before turning ... as if hesitating")."""
     anticipation: float = 0.23
@@ -368,7 +370,7 @@ CANE_POPULATION = Population(
     rotation_between_sd_s=0.35,
     turn_speed_factor=0.45,
     turn_speed_sd=0.22,
-    pause_logit=-0.7,
+    pause_logit=-0.3,
     anticipation_logit=-1.2,
     reliance_logit=-0.8,
     veer_bias_sd_deg_per_step=0.30,
@@ -390,7 +392,9 @@ What calibration moved, from the literature's figures taken at face value:
   paper (p < .05 on 16 users);
 - right-angle rotation 2.17 -> 2.1 s: with the heading-reached vibration the whole turn
   is the paper's 3.54 s, and WeAllWalk's turn durations within half their spread;
-- pauses before turns (logit -1.2 -> -0.7) and stops at cane contacts (-1.7 -> -0.3):
+- pauses before turns (logit -1.2 -> -0.3, mean length 1.3 s, log-normal with CV 0.5:
+  an exponential length made the pooled reaction SD 1.75 s against the paper's 1.08 s)
+  and stops at cane contacts (-1.7 -> -0.3):
   WeAllWalk's stops per minute and stopped share, once the stops annotated with an
   outside cause are set apart;
 - per-step veering noise 1.0 -> 1.15 deg (bias SD 0.3 deg/step, initial SD 4 deg kept):
@@ -465,7 +469,7 @@ def sample_profile(
         *b(0.1, 1.0, 0.05, 1.0),
     )
     pause_prob = _sigmoid(pop.pause_logit + s * (0.9 * z + 0.5 * e[7]))
-    pause_mean = _clip(1.2 + 0.3 * z + 0.3 * s * e[8], *b(0.4, 3.0, 0.2, 5.0))
+    pause_mean = _clip(1.3 + 0.3 * z + 0.3 * s * e[8], *b(0.4, 3.0, 0.2, 5.0))
     anticipation = _sigmoid(pop.anticipation_logit + s * (-0.9 * z + 0.5 * e[9]))
     over = _clip(13.4 + 3.7 * s * e[10], *b(0.0, 30.0, -20.0, 45.0))
     over_slight = _clip(over + 4.0 + 1.5 * s * e[11], *b(0.0, 35.0, -20.0, 50.0))

@@ -101,6 +101,11 @@ OPENING_M = 2.5
 SIDE_WALL_M = 1.5
 """When its reaction time is up, a walker whose probe toward the turn meets a wall within
 this distance [m] walks on, feeling for the opening, ..."""
+PAUSE_CV = 0.5
+"""Within-user SD of the pause before a turn over its mean (log-normal: a hesitation of
+about the user's usual length, not a heavy-tailed wait), ..."""
+PAUSE_MAX_FACTOR = 2.5
+"""... and at most this many times the user's mean pause."""
 OPENING_SEARCH_M = 4.0
 """... for at most this far [m], then turns anyway."""
 SHALLOW_COS = math.cos(math.radians(45.0))
@@ -668,7 +673,10 @@ class Walker:
         tr.start_t = start_t
         tr.self_initiated = self_initiated
         u_pause, u_anti, u_rel = (float(v) for v in self.rng.random(3))
-        pause_len = self._exponential(p.pause_mean_s)
+        pause_len = min(
+            self._lognormal(p.pause_mean_s, PAUSE_CV * p.pause_mean_s),
+            PAUSE_MAX_FACTOR * p.pause_mean_s,
+        )
         if u_pause < p.pause_prob and not self_initiated:
             tr.pause_s = pause_len
         tr.anticipate = u_anti < p.anticipation and not self_initiated
