@@ -344,7 +344,7 @@ def cohort() -> None:
 def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> None:
     """Simulate the cohort: users from the study population walk the embedded building's
     routes (route1, route2, route3, then route1 and route2 again) under NavCog's rules
-    with the localizer in the loop; stored at 0.5 s (9 users: about 2 h, 17,000 samples).
+    with the localizer in the loop; stored at 0.5 s (9 users: about 2.5 h, 18,600 samples).
 
     Writes the dataset (OUT/manifest.json, samples.parquet, instructions.parquet) and
     OUT/metrics.json (n_users, n_walks, duration_s, n_samples,

@@ -37,8 +37,8 @@ class CohortConfig:
     """How many of them walk with a guide dog (the paper: 1)."""
     routes: tuple[str, ...] = ("route1", "route2", "route3", "route1", "route2")
     """Routes each user walks, in order: the three study routes, then routes 1 and 2
-    again (about 2 h and 15,000 samples at 0.5 s for 9 users, as in the paper; the
-    paper's protocol adapts on routes 1-2 and tests on route 3)."""
+    again: about 2.5 h and 18,600 samples at 0.5 s for 9 users (the paper had about 2 h
+    and 15,000); the paper's protocol adapts on routes 1-2 and tests on route 3."""
     repeats: int = 1
     """Each user walks the sequence of ``routes`` this many times."""
     sample_period_s: float = 0.5
