@@ -24,6 +24,7 @@ from pingnav.data.schema import (
     instructions_frame,
     samples_frame,
 )
+from pingnav.mdp.reparam import wrap
 
 ETHUCY_FRAME_S = 0.04
 """One frame unit of the ETH/UCY files [s] (10 units = 0.4 s)."""
@@ -251,7 +252,7 @@ def import_weallwalk(
         else:
             x = np.zeros_like(grid)
             y = np.zeros_like(grid)
-        wrapped = (heading + math.pi) % (2 * math.pi) - math.pi
+        wrapped = wrap(heading)
         est = np.stack([x, y, wrapped, np.full(len(grid), np.nan)], axis=1)
         uid = f"ID{ref.subject}_{ref.group}"
         wid = f"T{ref.route}_{uid}"

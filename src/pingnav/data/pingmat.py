@@ -38,6 +38,7 @@ from pingnav.data.schema import (
 )
 from pingnav.fsio import write_with
 from pingnav.mdp.actions import Direction, Instruction, InstructionType
+from pingnav.mdp.reparam import wrap
 
 GAP_S = 10.0
 """Clock gap between a participant's consecutive walks in an exported file [s]."""
@@ -243,7 +244,7 @@ def import_pingmat(path: str | Path) -> Dataset:
                 [
                     lxy[sel, 0],
                     lxy[sel, 1],
-                    (lh[sel] + math.pi) % (2 * math.pi) - math.pi,
+                    wrap(lh[sel]),
                     gt_floor[np.clip(np.searchsorted(gt_t, t, side="right") - 1, a, b - 1)],
                 ],
                 axis=1,
@@ -252,7 +253,7 @@ def import_pingmat(path: str | Path) -> Dataset:
             ty = np.interp(t, gt_t[a:b], gt_xy[a:b, 1])
             th = heading_from_motion(gt_xy[a:b, 0], gt_xy[a:b, 1])
             th_t = np.interp(t, gt_t[a:b], np.unwrap(th))
-            true = np.stack([tx, ty, (th_t + math.pi) % (2 * math.pi) - math.pi, est[:, 3]], axis=1)
+            true = np.stack([tx, ty, wrap(th_t), est[:, 3]], axis=1)
             route_id = f"route{int(gt_route[a])}"
             wid = f"{uid}-{route_id}-{a}"
             events = [(on - t[0], end - t[0], i) for on, end, i in ins_all if t0 <= on <= t1]

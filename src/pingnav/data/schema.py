@@ -43,6 +43,7 @@ from pingnav.mdp.actions import (
     Instruction,
     InstructionType,
 )
+from pingnav.mdp.reparam import wrap
 
 FORMAT = "pingnav-dataset"
 VERSION = 1
@@ -528,7 +529,7 @@ def _interp_poses(t: np.ndarray, poses: np.ndarray, grid: np.ndarray) -> np.ndar
     out[:, 0] = np.interp(grid, tk, pk[:, 0])
     out[:, 1] = np.interp(grid, tk, pk[:, 1])
     h = np.unwrap(pk[:, 2])
-    out[:, 2] = (np.interp(grid, tk, h) + math.pi) % (2 * math.pi) - math.pi
+    out[:, 2] = wrap(np.interp(grid, tk, h))
     idx = np.clip(np.searchsorted(tk, grid, side="right") - 1, 0, len(tk) - 1)
     out[:, 3] = pk[idx, 3]
     return out

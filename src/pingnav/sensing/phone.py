@@ -19,6 +19,7 @@ import numpy as np
 
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route
+from pingnav.building.route import wrap_angle as _wrap
 from pingnav.mdp.state import Pose
 from pingnav.sensing.ble import BleScan, PathLossModel, beacon_arrays
 
@@ -261,10 +262,6 @@ class PhoneSensors:
         order = np.argsort(-rssi[idx], kind="stable")[: c.max_beacons_reported]
         idx = idx[order]
         return BleScan(t_s=t_s, beacon_index=idx, rssi_dbm=rssi[idx].astype(float))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)

@@ -88,6 +88,7 @@ import numpy as np
 
 from pingnav.building.model import FloorPlan, LinkKind
 from pingnav.building.raster import FloorRaster, floor_rasters
+from pingnav.building.route import wrap_angle as _wrap
 from pingnav.mdp.actions import Direction, Instruction, InstructionType
 from pingnav.mdp.state import Pose
 from pingnav.walkers.profile import WalkerProfile
@@ -375,10 +376,6 @@ def floors_between(a: int, b: int) -> int:
     if (a < 0 < b) or (b < 0 < a):
         n -= 1
     return n
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % _TWO_PI - math.pi
 
 
 class _Turn:
