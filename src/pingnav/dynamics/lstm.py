@@ -1,0 +1,326 @@
+"""LSTM dynamics models (PyTorch): on the reparameterized state or on velocities.
+
+``lstm_reparam`` predicts ``s_hat^H = [rho, beta_dot, alpha_dot]`` (the paper's model),
+``lstm_velocity`` predicts ``s_dot^H = [x_dot, y_dot, alpha_dot]`` (its comparison); both
+are ``layers`` stacked LSTMs of ``hidden`` units and a linear head: 1 x 50 for a
+person-specific model, 2 x 100 for a person-agnostic one (the paper's sizes).
+
+Training (:meth:`LSTMModel.fit`): each segment's teacher-forced inputs and targets are cut
+into chunks of ``tbptt_steps`` steps (half-overlapping); every update draws ``batch``
+chunks, runs them from a zero state (truncated back-propagation through time over the
+chunk) and takes an SGD-with-momentum step on the mean squared error of the three
+standardized output components, with the gradient norm clipped. The previous-step inputs
+and the targets are standardized with the training data's mean and SD, stored with the
+model. Parameters are initialised from ``seed`` with a private ``torch.Generator``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from pingnav.dynamics.base import DynamicsModel, State
+from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec, ModelError
+from pingnav.dynamics.transitions import TransitionSet, step_inputs
+
+
+@dataclass(frozen=True)
+class LSTMConfig:
+    """Architecture and training of an LSTM dynamics model."""
+
+    layers: int = 1
+    """Stacked LSTM layers (1 person-specific, 2 person-agnostic)."""
+    hidden: int = 50
+    """Units per layer (50 person-specific, 100 person-agnostic)."""
+    lr: float = 0.05
+    """SGD learning rate."""
+    momentum: float = 0.9
+    """SGD momentum."""
+    weight_decay: float = 0.0
+    """L2 penalty on all weights."""
+    n_updates: int = 1500
+    """SGD updates in one :meth:`LSTMModel.fit`."""
+    batch: int = 32
+    """Chunks per update."""
+    tbptt_steps: int = 40
+    """Chunk length [steps]: back-propagation is truncated there."""
+    clip_norm: float = 1.0
+    """Gradient norm clip."""
+    seed: int = 0
+    """Seed of initialization and chunk sampling."""
+
+    def __post_init__(self) -> None:
+        for f in ("layers", "hidden", "n_updates", "batch", "tbptt_steps"):
+            if int(getattr(self, f)) < 1:
+                raise ModelError(f"LSTM {f} must be at least 1, not {getattr(self, f)}")
+        if not (self.lr > 0 and 0 <= self.momentum < 1 and self.clip_norm > 0):
+            raise ModelError("LSTM lr and clip_norm must be positive and momentum in [0, 1)")
+
+
+PERSON_SPECIFIC = LSTMConfig(layers=1, hidden=50)
+PERSON_AGNOSTIC = LSTMConfig(layers=2, hidden=100)
+
+
+class LSTMNet(nn.Module):
+    """``layers`` x ``hidden`` LSTM (batch first) and a linear head to the 3 outputs."""
+
+    def __init__(self, input_size: int, hidden: int, layers: int) -> None:
+        super().__init__()
+        self.lstm = nn.LSTM(input_size, hidden, num_layers=layers, batch_first=True)
+        self.head = nn.Linear(hidden, STEP_SIZE)
+
+    def forward(
+        self, x: torch.Tensor, hc: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        y, hc2 = self.lstm(x, hc)
+        return self.head(y), hc2
+
+    def init_from(self, gen: torch.Generator) -> None:
+        """PyTorch's default uniform initialization, drawn from ``gen``."""
+        with torch.no_grad():
+            for p in self.lstm.parameters():
+                k = 1.0 / math.sqrt(self.lstm.hidden_size)
+                p.uniform_(-k, k, generator=gen)
+            k = 1.0 / math.sqrt(self.head.in_features)
+            self.head.weight.uniform_(-k, k, generator=gen)
+            self.head.bias.uniform_(-k, k, generator=gen)
+
+
+class LSTMModel(DynamicsModel):
+    """An LSTM dynamics model (see the module docstring); ``space`` picks the outputs."""
+
+    def __init__(self, spec: FeatureSpec, space: str, config: LSTMConfig) -> None:
+        super().__init__(spec, space)
+        self.config = config
+        self.net = LSTMNet(spec.input_size, config.hidden, config.layers)
+        self.net.init_from(torch.Generator().manual_seed(config.seed))
+        self.net.eval()
+        self.in_mean = np.zeros(STEP_SIZE, dtype=np.float32)
+        self.in_std = np.ones(STEP_SIZE, dtype=np.float32)
+        self.out_mean = np.zeros(STEP_SIZE, dtype=np.float32)
+        self.out_std = np.ones(STEP_SIZE, dtype=np.float32)
+        self._cells: list[nn.LSTMCell] | None = None
+
+    @classmethod
+    def create(cls, spec: FeatureSpec, **config: Any) -> LSTMModel:
+        raise NotImplementedError  # the named subclasses say which space
+
+    # ------------------------------------------------------------------ step interface
+    def initial_state(self, batch: int) -> State:
+        z = np.zeros((batch, self.config.layers, self.config.hidden), dtype=np.float32)
+        return (z, z.copy())
+
+    def _norm_in(self, x: np.ndarray) -> np.ndarray:
+        x = x.astype(np.float32, copy=True)
+        x[..., :STEP_SIZE] = (x[..., :STEP_SIZE] - self.in_mean) / self.in_std
+        return x
+
+    def _denorm_out(self, y: np.ndarray) -> np.ndarray:
+        return np.asarray(y, dtype=np.float64) * self.out_std + self.out_mean
+
+    def cells(self) -> list[nn.LSTMCell]:
+        """One ``LSTMCell`` per layer sharing the LSTM's weights (fast single steps)."""
+        if self._cells is None:
+            cells = []
+            for i in range(self.config.layers):
+                c = nn.LSTMCell(
+                    self.net.lstm.input_size if i == 0 else self.config.hidden, self.config.hidden
+                )
+                c.weight_ih = getattr(self.net.lstm, f"weight_ih_l{i}")
+                c.weight_hh = getattr(self.net.lstm, f"weight_hh_l{i}")
+                c.bias_ih = getattr(self.net.lstm, f"bias_ih_l{i}")
+                c.bias_hh = getattr(self.net.lstm, f"bias_hh_l{i}")
+                cells.append(c)
+            self._cells = cells
+        return self._cells
+
+    def step(self, inputs: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+        x = torch.from_numpy(self._norm_in(self.check_inputs(inputs)))
+        h0, c0 = (torch.from_numpy(np.ascontiguousarray(s)) for s in state)
+        hs, cs = [], []
+        with torch.inference_mode():
+            inp = x
+            for i, cell in enumerate(self.cells()):
+                h, c = cell(inp, (h0[:, i], c0[:, i]))
+                hs.append(h)
+                cs.append(c)
+                inp = h
+            y = self.net.head(inp)
+        new = (torch.stack(hs, 1).numpy(), torch.stack(cs, 1).numpy())
+        return self._denorm_out(y.numpy()), new
+
+    def predict_sequence(
+        self, inputs: np.ndarray, state: State | None = None
+    ) -> tuple[np.ndarray, State]:
+        b, t = inputs.shape[:2]
+        st = self.initial_state(b) if state is None else state
+        if t == 0:
+            return np.zeros((b, 0, STEP_SIZE)), st
+        x = torch.from_numpy(self._norm_in(np.asarray(inputs, dtype=np.float32)))
+        h0, c0 = (
+            torch.from_numpy(np.ascontiguousarray(s)).transpose(0, 1).contiguous() for s in st
+        )
+        with torch.inference_mode():
+            y, (h, c) = self.net(x, (h0, c0))
+        new = (h.transpose(0, 1).contiguous().numpy(), c.transpose(0, 1).contiguous().numpy())
+        return self._denorm_out(y.numpy()), new
+
+    def warmup(self, inputs: np.ndarray, state: State | None = None) -> State:
+        return self.predict_sequence(inputs, state)[1]
+
+    # ------------------------------------------------------------------ training
+    def fit(
+        self, data: TransitionSet, *, progress: Callable[[int, int], None] | None = None
+    ) -> dict[str, Any]:
+        self.spec.require(data.spec, what=f"model {self.name!r}")
+        xs, ys = _sequences(data, self.space)
+        if not xs:
+            raise ModelError(f"{self.name}: no segment with two steps or more to learn from")
+        allx = np.concatenate(xs)[:, :STEP_SIZE]
+        ally = np.concatenate(ys)
+        self.in_mean, self.in_std = _mean_std(allx)
+        self.out_mean, self.out_std = _mean_std(ally)
+        return self.train_on(xs, ys, self.config.n_updates, progress=progress)
+
+    def train_on(
+        self,
+        xs: list[np.ndarray],
+        ys: list[np.ndarray],
+        n_updates: int,
+        *,
+        lr: float | None = None,
+        optimizer: torch.optim.Optimizer | None = None,
+        progress: Callable[[int, int], None] | None = None,
+        seed: int | None = None,
+    ) -> dict[str, Any]:
+        """``n_updates`` SGD updates on chunks of the given sequences (already-set
+        normalization); returns losses and time. Used by fit and by adaptation."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        cx, cy, cm = _chunks(xs, ys, cfg.tbptt_steps)
+        cx = self._norm_in(cx)
+        cy = ((cy - self.out_mean) / self.out_std).astype(np.float32)
+        tx, ty, tm = torch.from_numpy(cx), torch.from_numpy(cy), torch.from_numpy(cm)
+        opt = optimizer or torch.optim.SGD(
+            self.net.parameters(),
+            lr=cfg.lr if lr is None else lr,
+            momentum=cfg.momentum,
+            weight_decay=cfg.weight_decay,
+        )
+        rng = np.random.default_rng(cfg.seed if seed is None else seed)
+        losses: list[float] = []
+        self.net.train()
+        for u in range(n_updates):
+            idx = torch.from_numpy(rng.integers(0, len(cx), size=min(cfg.batch, len(cx))))
+            pred, _ = self.net(tx[idx])
+            m = tm[idx]
+            loss = (((pred - ty[idx]) ** 2).mean(-1) * m).sum() / m.sum().clamp_min(1.0)
+            opt.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.net.parameters(), cfg.clip_norm)
+            opt.step()
+            losses.append(loss.item())
+            if progress is not None:
+                progress(u + 1, n_updates)
+        self.net.eval()
+        k = max(1, len(losses) // 10)
+        return {
+            "n_updates": n_updates,
+            "n_chunks": len(cx),
+            "loss_first": float(np.mean(losses[:k])) if losses else None,
+            "loss_last": float(np.mean(losses[-k:])) if losses else None,
+            "seconds": time.perf_counter() - t0,
+        }
+
+    # ------------------------------------------------------------------ (de)serialization
+    def config_dict(self) -> dict[str, Any]:
+        return asdict(self.config)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {f"net/{k}": v.detach().cpu().numpy() for k, v in self.net.state_dict().items()}
+        out.update(
+            in_mean=self.in_mean, in_std=self.in_std, out_mean=self.out_mean, out_std=self.out_std
+        )
+        return out
+
+    @classmethod
+    def from_arrays(
+        cls, spec: FeatureSpec, config: dict[str, Any], arrays: dict[str, np.ndarray]
+    ) -> DynamicsModel:
+        m = cls.create(spec, **config)
+        sd = {
+            k[4:]: torch.from_numpy(np.array(v)) for k, v in arrays.items() if k.startswith("net/")
+        }
+        try:
+            m.net.load_state_dict(sd)
+        except RuntimeError as e:
+            raise ValueError(str(e).splitlines()[0]) from None
+        for k in ("in_mean", "in_std", "out_mean", "out_std"):
+            setattr(m, k, np.asarray(arrays[k], dtype=np.float32))
+        return m
+
+
+class LSTMReparam(LSTMModel):
+    """LSTM on the reparameterized state ``[rho, beta_dot, alpha_dot]``."""
+
+    name = "lstm_reparam"
+
+    @classmethod
+    def create(cls, spec: FeatureSpec, **config: Any) -> LSTMModel:
+        return cls(spec, "reparam", replace(PERSON_SPECIFIC, **config))
+
+
+class LSTMVelocity(LSTMModel):
+    """LSTM on velocities ``[x_dot, y_dot, alpha_dot]``."""
+
+    name = "lstm_velocity"
+
+    @classmethod
+    def create(cls, spec: FeatureSpec, **config: Any) -> LSTMModel:
+        return cls(spec, "velocity", replace(PERSON_SPECIFIC, **config))
+
+
+def _sequences(data: TransitionSet, space: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    xs, ys = [], []
+    for seg in data:
+        if seg.n_steps >= 2:
+            xs.append(step_inputs(seg, space))
+            ys.append(seg.steps(space)[1:].astype(np.float32))
+    return xs, ys
+
+
+def _mean_std(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    m = a.mean(axis=0).astype(np.float32)
+    s = a.std(axis=0).astype(np.float32)
+    return m, np.where(s > 1e-6, s, 1.0).astype(np.float32)
+
+
+def _chunks(
+    xs: list[np.ndarray], ys: list[np.ndarray], length: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Half-overlapping chunks of ``length`` steps (shorter sequences padded, masked)."""
+    d = xs[0].shape[1]
+    hop = max(1, length // 2)
+    cx, cy, cm = [], [], []
+    for x, y in zip(xs, ys, strict=True):
+        n = len(x)
+        starts = list(range(0, max(n - length, 0) + 1, hop))
+        if n > length and starts[-1] != n - length:
+            starts.append(n - length)
+        for s in starts:
+            e = min(s + length, n)
+            px = np.zeros((length, d), dtype=np.float32)
+            py = np.zeros((length, STEP_SIZE), dtype=np.float32)
+            pm = np.zeros(length, dtype=np.float32)
+            px[: e - s], py[: e - s], pm[: e - s] = x[s:e], y[s:e], 1.0
+            cx.append(px)
+            cy.append(py)
+            cm.append(pm)
+    return np.stack(cx), np.stack(cy), np.stack(cm)

@@ -1,0 +1,206 @@
+"""Multi-step prediction: warm a model up on an observed history, then feed it its own
+predictions, recomputing the surroundings along the predicted path.
+
+Indexing (``H`` observed steps, ``N`` predicted): the history holds poses ``0 .. H`` and
+the instructions given at poses ``0 .. H-1``; ``planned`` holds those to be given at poses
+``H .. H+N-1`` (``planned[:, 0]`` is the instruction given now). The model is warmed up
+teacher-forced on the inputs at poses ``1 .. H-1`` and then predicts steps ``H .. H+N-1``;
+each predicted step is turned into the next pose (``integrate`` for the reparameterized
+space, Euler steps for velocities), where the surroundings are recomputed by
+``features_fn`` (the same encoder the model was trained with). Without ``features_fn``,
+the last observed surroundings are held.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pingnav.dynamics.base import DynamicsModel, State
+from pingnav.dynamics.spec import STEP_SIZE, ModelError
+from pingnav.mdp.actions import ENCODING_SIZE
+from pingnav.mdp.reparam import reparameterize, wrap
+
+FeaturesFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray | int], np.ndarray]
+"""``(x, y, heading_rad, floor) -> N x F`` surroundings (a
+:class:`~pingnav.dynamics.spec.SurroundingsEncoder`)."""
+
+
+@dataclass
+class History:
+    """What was observed of ``B`` walkers before a prediction."""
+
+    pose: np.ndarray
+    """``B x (H+1) x 3``: x, y [m], heading [rad]."""
+    actions: np.ndarray
+    """``B x H x 27``: the instructions given at poses ``0 .. H-1``."""
+    beta0: np.ndarray
+    """``(B,)`` velocity direction carried into pose 0 [rad]."""
+    floor: np.ndarray
+    """``(B,)`` floors."""
+    features: np.ndarray | None = None
+    """``B x (H+1) x F`` surroundings at the poses, or None to compute them."""
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.pose.shape[1]) - 1
+
+
+@dataclass
+class Prediction:
+    """``B`` predicted futures of ``N`` steps."""
+
+    pose: np.ndarray
+    """``B x (N+1) x 3``: the last observed pose, then the ``N`` predicted ones."""
+    steps: np.ndarray
+    """``B x N x 3``: the predicted steps in the model's space."""
+    state: State
+    """The model's state after the last predicted step."""
+
+
+@dataclass
+class Cursor:
+    """Where a rollout starts: the model's state and the last observed step and pose."""
+
+    state: State
+    last_step: np.ndarray  # B x 3 in the model's space (the step that led to the pose)
+    pose: np.ndarray  # B x 3
+    beta: np.ndarray  # B: velocity direction carried into the pose
+    floor: np.ndarray  # B
+    features: np.ndarray  # B x F at the pose
+
+
+def history_steps(model: DynamicsModel, h: History) -> np.ndarray:
+    """``B x H x 3`` observed steps in the model's output space."""
+    x, y, a = h.pose[..., 0], h.pose[..., 1], h.pose[..., 2]
+    dt = model.spec.dt_s
+    if model.space == "reparam":
+        return reparameterize(x, y, a, dt, beta_ref_rad=h.beta0)
+    return np.stack(
+        [np.diff(x, axis=1) / dt, np.diff(y, axis=1) / dt, wrap(np.diff(a, axis=1)) / dt], axis=-1
+    )
+
+
+def warm_start(model: DynamicsModel, h: History, features_fn: FeaturesFn | None = None) -> Cursor:
+    """Run the model over the history; the :class:`Cursor` to roll out from."""
+    b, n = h.pose.shape[0], h.n_steps
+    if n < 1:
+        raise ModelError("a history needs at least two poses (one observed step)")
+    if h.actions.shape != (b, n, ENCODING_SIZE):
+        raise ModelError(f"history actions must be B x H x {ENCODING_SIZE}")
+    steps = history_steps(model, h)
+    feats = h.features
+    nf = model.spec.n_features
+    if feats is None:
+        if nf and features_fn is None:
+            raise ModelError(
+                f"model {model.name!r} uses surroundings; "
+                "give the history's features or a features_fn"
+            )
+        if nf:
+            assert features_fn is not None
+            flat = h.pose.reshape(-1, 3)
+            fl = np.repeat(h.floor, n + 1)
+            feats = features_fn(flat[:, 0], flat[:, 1], flat[:, 2], fl).reshape(b, n + 1, nf)
+        else:
+            feats = np.zeros((b, n + 1, 0), dtype=np.float32)
+    if feats.shape[-1] != nf:
+        raise ModelError(
+            f"model {model.name!r} takes {nf} surroundings features, "
+            f"the history has {feats.shape[-1]}"
+        )
+    inputs = np.concatenate([steps[:, :-1], h.actions[:, 1:], feats[:, 1:-1]], axis=-1)
+    state = model.warmup(inputs.astype(np.float32))
+    dt = model.spec.dt_s
+    beta = h.beta0 + dt * steps[..., 1].sum(axis=1) if model.space == "reparam" else None
+    if beta is None:  # velocity space: the direction of the last moving step
+        beta = _last_direction(h.pose, h.beta0)
+    return Cursor(state, steps[:, -1], h.pose[:, -1].copy(), wrap(beta), h.floor, feats[:, -1])
+
+
+def rollout_from(
+    model: DynamicsModel,
+    cur: Cursor,
+    planned: np.ndarray,
+    features_fn: FeaturesFn | None = None,
+    *,
+    timer: dict[str, float] | None = None,
+) -> Prediction:
+    """Predict ``N = planned.shape[1]`` steps from ``cur`` (see the module docstring).
+    ``timer`` (when given) accumulates seconds under ``features`` and ``model``."""
+    b, n = planned.shape[:2]
+    if planned.shape != (b, n, ENCODING_SIZE) or b != len(cur.pose):
+        raise ModelError(
+            f"planned instructions must be B x N x {ENCODING_SIZE} with B = {len(cur.pose)}"
+        )
+    dt = model.spec.dt_s
+    pose = np.zeros((b, n + 1, 3))
+    pose[:, 0] = cur.pose
+    steps = np.zeros((b, n, STEP_SIZE))
+    st, prev, feat = cur.state, cur.last_step, cur.features
+    beta = cur.beta.copy()
+    x, y, a = cur.pose[:, 0].copy(), cur.pose[:, 1].copy(), cur.pose[:, 2].copy()
+    recompute = features_fn is not None and model.spec.n_features > 0
+    t_feat = t_model = 0.0
+    for j in range(n):
+        if j > 0 and recompute:
+            t0 = time.perf_counter()
+            assert features_fn is not None
+            feat = features_fn(x, y, a, cur.floor)
+            t_feat += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        inp = np.concatenate([prev, planned[:, j], feat], axis=1).astype(np.float32)
+        out, st = model.step(inp, st)
+        t_model += time.perf_counter() - t0
+        if model.space == "reparam":
+            beta = beta + out[:, 1] * dt
+            d = np.maximum(out[:, 0], 0.0) * dt
+            x = x + d * np.cos(beta)
+            y = y + d * np.sin(beta)
+        else:
+            x = x + out[:, 0] * dt
+            y = y + out[:, 1] * dt
+        a = wrap(a + out[:, 2] * dt)
+        pose[:, j + 1, 0], pose[:, j + 1, 1], pose[:, j + 1, 2] = x, y, a
+        steps[:, j] = out
+        prev = out
+    if timer is not None:
+        timer["features"] = timer.get("features", 0.0) + t_feat
+        timer["model"] = timer.get("model", 0.0) + t_model
+    return Prediction(pose, steps, st)
+
+
+def rollout(
+    model: DynamicsModel,
+    history: History,
+    planned: np.ndarray,
+    horizon_steps: int | None = None,
+    features_fn: FeaturesFn | None = None,
+) -> Prediction:
+    """Warm up on ``history`` and predict ``horizon_steps`` steps (all of ``planned`` when
+    None; silence after ``planned`` ends)."""
+    n = planned.shape[1] if horizon_steps is None else int(horizon_steps)
+    if n < 1:
+        raise ModelError("horizon_steps must be at least 1")
+    if planned.shape[1] < n:
+        from pingnav.mdp.actions import SILENCE
+
+        pad = np.broadcast_to(
+            SILENCE.encode(), (planned.shape[0], n - planned.shape[1], ENCODING_SIZE)
+        )
+        planned = np.concatenate([planned, pad], axis=1)
+    cur = warm_start(model, history, features_fn)
+    return rollout_from(model, cur, planned[:, :n], features_fn)
+
+
+def _last_direction(pose: np.ndarray, beta0: np.ndarray) -> np.ndarray:
+    dx, dy = np.diff(pose[..., 0], axis=1), np.diff(pose[..., 1], axis=1)
+    moving = np.hypot(dx, dy) > 1e-9
+    ang = np.arctan2(dy, dx)
+    out = beta0.astype(float).copy()
+    for k in range(ang.shape[1]):
+        out = np.where(moving[:, k], ang[:, k], out)
+    return out
