@@ -420,6 +420,103 @@ def analyze(dataset: Path, out: Path, pose: str, window_s: float, alpha: float) 
     click.echo(f"{m['n_users']} users, {m['n_turns']['found']} turns; outputs in {out}")
 
 
+# ---------------------------------------------------------------------------- benchmark
+@cli.group()
+def benchmark() -> None:
+    """Benchmarks of the paper's models on data."""
+
+
+@benchmark.command("prediction")
+@click.argument("dataset")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Folder for metrics.json, table.md, report.md, prediction_error.png, config.json.",
+)
+@click.option(
+    "--models",
+    default=None,
+    help="Comma-separated models to benchmark (default: all five).",
+)
+@click.option(
+    "--protocol",
+    type=click.Choice(["loo", "standard"]),
+    default="loo",
+    show_default=True,
+    help="loo: leave one user out, horizons 5/10/20 s; standard: ETH/UCY leave one scene "
+    "out, 8 observed, 12 predicted at 0.4 s.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Root seed.")
+@click.option(
+    "--workers", type=int, default=2, show_default=True, help="Folds run in this many processes."
+)
+@click.option(
+    "--updates",
+    type=int,
+    default=None,
+    help="SGD updates per LSTM fit (default 1500; --quick: 100).",
+)
+@click.option("--quick", is_flag=True, help="Two folds and 100 LSTM updates (tests, CI).")
+def benchmark_prediction(
+    dataset: str,
+    out: Path,
+    models: str | None,
+    protocol: str,
+    seed: int,
+    workers: int,
+    updates: int | None,
+    quick: bool,
+) -> None:
+    """Long-term prediction of every dynamics model on DATASET: average displacement
+    error, end-point error and end-point heading error, over all windows and turn
+    events.
+
+    DATASET is a pingnav dataset folder, or 'ethucy' / 'weallwalk' (imported from the
+    shared data folder, ../shared/data or $PINGNAV_SHARED_DATA), or 'cohort' (the default
+    simulated cohort, generated with --seed). Models: lstm_reparam, lstm_velocity,
+    constant_velocity, kalman, linear. metrics.json holds
+    results[model][horizon_s][all|turns] with ade_m, epe_m, heading_err_deg, n_windows.
+    """
+    import dataclasses
+
+    from tqdm import tqdm
+
+    from pingnav.dynamics.transitions import build_transitions
+    from pingnav.experiments.prediction import (
+        PredictionConfig,
+        open_dataset,
+        run_prediction,
+        spec_for,
+    )
+
+    base = PredictionConfig.standard() if protocol == "standard" else PredictionConfig()
+    cfg = dataclasses.replace(base, seed=seed, workers=workers)
+    if models is not None:
+        names = tuple(m.strip() for m in models.split(",") if m.strip())
+        cfg = dataclasses.replace(cfg, models=names)
+    if quick:
+        cfg = cfg.quick()
+    if updates is not None:
+        if updates < 1:
+            raise click.BadParameter("must be at least 1", param_hint="--updates")
+        cfg = dataclasses.replace(cfg, lstm_updates=updates)
+    if protocol == "standard" and dataset != "ethucy":
+        raise click.BadParameter("the standard protocol is for 'ethucy'", param_hint="--protocol")
+    ds, plan, info = open_dataset(dataset, _default_data(), seed=seed)
+    spec = spec_for(cfg, plan is not None)
+    ts = build_transitions(ds, spec, plan)
+    with tqdm(total=None, unit="fold", disable=None) as bar:
+
+        def tick(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        run_prediction(ts, plan, cfg, out, progress=tick, dataset_info=info)
+    click.echo((out / "report.md").read_text(encoding="utf-8"))
+    click.echo(f"outputs in {out}")
+
+
 # ---------------------------------------------------------------------------- walkers
 def _default_data(*parts: str) -> Path:
     import os

@@ -134,8 +134,11 @@ def build_transitions(
     enc = SurroundingsEncoder(plan, spec)
     segments: list[Segment] = []
     for w in ds.walks:
-        p = w.pose_array(which)
-        t = w.samples["t_s"].to_numpy(dtype=float)
+        cols = w.samples
+        p = np.column_stack(
+            [cols[f"{which}_{c}"].to_numpy(dtype=float) for c in ("x", "y", "heading", "floor")]
+        )
+        t = cols["t_s"].to_numpy(dtype=float)
         if len(t) < 2:
             continue
         known = ~np.isnan(p[:, :3]).any(axis=1)
@@ -150,7 +153,7 @@ def build_transitions(
         )
         starts = np.nonzero(cut)[0]
         bounds = [0, *starts.tolist(), len(t)]
-        inst = w.instruction_list()
+        inst = w.instruction_list() if len(w.instructions) else []
         on = np.array([o for o, _, _ in inst], dtype=float)
         for a, b in itertools.pairwise(bounds):
             if not known[a]:
