@@ -22,9 +22,9 @@ from pingnav.data.schema import (
 )
 from pingnav.dynamics.base import MODEL_NAMES
 from pingnav.dynamics.transitions import build_transitions
+from pingnav.experiments.datasets import open_dataset
 from pingnav.experiments.prediction import (
     PredictionConfig,
-    open_dataset,
     run_prediction,
     spec_for,
 )

@@ -483,12 +483,8 @@ def benchmark_prediction(
     from tqdm import tqdm
 
     from pingnav.dynamics.transitions import build_transitions
-    from pingnav.experiments.prediction import (
-        PredictionConfig,
-        open_dataset,
-        run_prediction,
-        spec_for,
-    )
+    from pingnav.experiments.datasets import open_dataset
+    from pingnav.experiments.prediction import PredictionConfig, run_prediction, spec_for
 
     base = PredictionConfig.standard() if protocol == "standard" else PredictionConfig()
     cfg = dataclasses.replace(base, seed=seed, workers=workers)
@@ -513,6 +509,85 @@ def benchmark_prediction(
             bar.update(done - bar.n)
 
         run_prediction(ts, plan, cfg, out, progress=tick, dataset_info=info)
+    click.echo((out / "report.md").read_text(encoding="utf-8"))
+    click.echo(f"outputs in {out}")
+
+
+# ---------------------------------------------------------------------------- experiment
+@cli.group()
+def experiment() -> None:
+    """The paper's experiments."""
+
+
+@experiment.command("adaptation")
+@click.argument("dataset")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Folder for metrics.json, report.md, adaptation_<h>s.png, per_user_<h>s.png.",
+)
+@click.option(
+    "--schemes",
+    default=None,
+    help="Comma-separated schemes (default: scratch,finetune,finetune_mh,experts,experts_ns).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Root seed.")
+@click.option(
+    "--workers", type=int, default=2, show_default=True, help="Folds run in this many processes."
+)
+@click.option(
+    "--quick",
+    is_flag=True,
+    help="Three test users, horizons 5 and 10 s, 3 minutes of data, short training.",
+)
+def experiment_adaptation(
+    dataset: str, out: Path, schemes: str | None, seed: int, workers: int, quick: bool
+) -> None:
+    """Online adaptation to a new user, leave one user out: each scheme observes the new
+    user's adaptation set in 30 s batches and, after each update, predicts the fixed test
+    set 5, 10 and 20 s ahead (ADE, EPE; all and turn events).
+
+    DATASET is a pingnav dataset folder, 'cohort' (the default simulated cohort, generated
+    with --seed; routes 1-2 adapt, route 3 tests) or 'weallwalk' (its long-cane users from
+    the shared data folder; the last route of each person tests). metrics.json holds
+    curves[scheme][horizon_s][all|turns], time_to_converge_min[scheme] and tests (Experts
+    against each baseline).
+    """
+    import dataclasses
+
+    from tqdm import tqdm
+
+    from pingnav.dynamics.spec import FeatureSpec
+    from pingnav.dynamics.transitions import build_transitions
+    from pingnav.experiments.adaptation import AdaptationConfig, run_adaptation
+    from pingnav.experiments.datasets import open_dataset
+
+    cfg = AdaptationConfig(seed=seed, workers=workers)
+    if schemes is not None:
+        cfg = dataclasses.replace(
+            cfg, schemes=tuple(x.strip() for x in schemes.split(",") if x.strip())
+        )
+    if quick:
+        cfg = cfg.quick()
+    if workers < 1:
+        raise click.BadParameter("must be at least 1", param_hint="--workers")
+    ds, plan, info = open_dataset(dataset, _default_data(), seed=seed, weallwalk_groups=("WC",))
+    spec = FeatureSpec(surroundings="obstacles" if plan is not None else "none")
+    ts = build_transitions(ds, spec, plan)
+    bars: dict[str, Any] = {}
+
+    def tick(stage: str, done: int, total: int) -> None:
+        bar = bars.get(stage)
+        if bar is None:
+            bar = bars[stage] = tqdm(total=total, desc=stage, unit="fold", disable=None)
+        bar.update(done - bar.n)
+
+    try:
+        run_adaptation(ts, plan, cfg, out, progress=tick, dataset_info=info)
+    finally:
+        for bar in bars.values():
+            bar.close()
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {out}")
 

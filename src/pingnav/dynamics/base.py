@@ -21,6 +21,8 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
@@ -111,6 +113,16 @@ class DynamicsModel:
             out[:, k], st = self.step(inputs[:, k], st)
         return out, st
 
+    def check_sequence(self, inputs: np.ndarray) -> np.ndarray:
+        """``inputs`` as float32 ``B x T x D``, or a ModelError naming the shape."""
+        x = np.asarray(inputs, dtype=np.float32)
+        if x.ndim != 3 or x.shape[2] != self.input_size:
+            raise ModelError(
+                f"{self.name}: input sequences must be B x T x {self.input_size}, "
+                f"not {'x'.join(map(str, x.shape))}"
+            )
+        return x
+
     def check_inputs(self, inputs: np.ndarray) -> np.ndarray:
         x = np.asarray(inputs, dtype=np.float32)
         if x.ndim != 2 or x.shape[1] != self.input_size:
@@ -180,10 +192,25 @@ def save_model(model: DynamicsModel, path: str | Path) -> Path:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+        _fsync_dir(path.parent)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (where the OS allows opening folders)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def load_model(path: str | Path, expect_spec: FeatureSpec | None = None) -> DynamicsModel:
@@ -194,16 +221,21 @@ def load_model(path: str | Path, expect_spec: FeatureSpec | None = None) -> Dyna
 
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ModelError("not a pingnav model file (not an .npz archive)", file=path)
+        with loaded as z:
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise ModelError("no such model file", file=path) from None
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
         raise ModelError(f"not a pingnav model file ({e})", file=path) from None
     try:
         meta = json.loads(arrays.pop("__meta__").tobytes().decode("utf-8"))
     except (KeyError, ValueError):
         raise ModelError("not a pingnav model file (no __meta__)", file=path) from None
+    if not isinstance(meta, dict):
+        raise ModelError("not a pingnav model file (__meta__ is not a JSON object)", file=path)
     if meta.get("format") != FORMAT:
         raise ModelError("not a pingnav model file", file=path)
     if meta.get("version") != VERSION:
@@ -211,7 +243,10 @@ def load_model(path: str | Path, expect_spec: FeatureSpec | None = None) -> Dyna
     cls = DynamicsModel.registry.get(str(meta.get("name")))
     if cls is None:
         raise ModelError(f"unknown model {meta.get('name')!r}", file=path)
-    spec = FeatureSpec.from_dict(meta["spec"])
+    try:
+        spec = FeatureSpec.from_dict(meta.get("spec") or {})
+    except ModelError as e:
+        raise ModelError(e.problem, file=path, item="feature spec") from None
     if expect_spec is not None:
         try:
             spec.require(expect_spec, what=f"model {meta['name']!r}")

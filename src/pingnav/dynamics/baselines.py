@@ -53,7 +53,7 @@ class ConstantVelocity(DynamicsModel):
     def predict_sequence(
         self, inputs: np.ndarray, state: State | None = None
     ) -> tuple[np.ndarray, State]:
-        out = np.asarray(inputs[..., :STEP_SIZE], dtype=np.float64).copy()
+        out = self.check_sequence(inputs)[..., :STEP_SIZE].astype(np.float64)
         out[..., 2] = 0.0
         return out, ()
 
@@ -254,8 +254,9 @@ class Linear(DynamicsModel):
             for k in range(len(x)):
                 pasts[k] = st[0][0]
                 _, st = self.step(x[k : k + 1], st)
-            rows.append(self._design(x, pasts))
-            targets.append(seg.velocity[1:])
+            k0 = min(self.config.lags - 1, len(x) - 1)  # skip rows with zero-padded lags
+            rows.append(self._design(x, pasts)[k0:])
+            targets.append(seg.velocity[1:][k0:])
         if not rows:
             raise ModelError("linear: no segment with two steps or more to learn from")
         a, y = np.concatenate(rows), np.concatenate(targets)

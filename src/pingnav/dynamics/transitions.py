@@ -224,3 +224,23 @@ def step_inputs(seg: Segment, space: str) -> np.ndarray:
     return np.concatenate([s[:-1], seg.actions[1:-1], seg.features[1:-1]], axis=1).astype(
         np.float32
     )
+
+
+def slice_segment(seg: Segment, a: int, b: int) -> Segment:
+    """Poses ``a .. b`` (inclusive) of a segment, with the steps between them."""
+    if not 0 <= a < b <= seg.n_steps:
+        raise ValueError(f"slice {a}..{b} is outside a segment of {seg.n_steps} steps")
+    return Segment(
+        seg.user_id,
+        seg.walk_id,
+        seg.route_id,
+        seg.floor,
+        seg.t_s[a : b + 1],
+        seg.pose[a : b + 1],
+        seg.reparam[a:b],
+        seg.velocity[a:b],
+        seg.beta_in[a : b + 1],
+        seg.actions[a : b + 1],
+        seg.turn_onset[a : b + 1],
+        seg.features[a : b + 1],
+    )

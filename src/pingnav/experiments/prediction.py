@@ -44,7 +44,6 @@ from typing import Any
 import numpy as np
 
 from pingnav.building.model import FloorPlan
-from pingnav.data.schema import Dataset
 from pingnav.dynamics.base import MODEL_NAMES, make_model
 from pingnav.dynamics.evaluate import WindowErrors, Windows, make_windows, window_errors
 from pingnav.dynamics.spec import FeatureSpec, ModelError, SurroundingsEncoder
@@ -535,45 +534,3 @@ def spec_for(cfg: PredictionConfig, has_map: bool) -> FeatureSpec:
     if s != "none" and not has_map:
         raise ModelError(f"surroundings={s!r} needs a map; the dataset has none")
     return FeatureSpec(dt_s=cfg.dt_s, surroundings=s)
-
-
-# ---------------------------------------------------------------------------- data
-DATASET_NAMES = ("ethucy", "weallwalk", "cohort")
-"""Names that ``DATASET`` may be instead of a dataset folder (see :func:`open_dataset`)."""
-
-
-def open_dataset(
-    arg: str | Path, shared_data: Path, *, seed: int = 0
-) -> tuple[Dataset, FloorPlan | None, dict[str, Any]]:
-    """The dataset named by ``arg``, its map (or None) and a description.
-
-    ``ethucy`` / ``weallwalk``: imported from ``shared_data`` (``ethucy/``,
-    ``weallwalk/``); ``cohort``: the default simulated cohort, generated with ``seed``;
-    anything else: a pingnav dataset folder (its map loaded when it names one).
-    """
-    from pingnav.building.io import load_map
-    from pingnav.data.schema import dataset_map_path, load_dataset
-
-    name = str(arg)
-    if name in ("ethucy", "weallwalk"):
-        root = Path(shared_data) / name
-        if not root.is_dir():
-            raise PredictionError(
-                f"the {name} data is not there (set PINGNAV_SHARED_DATA to the shared data folder)",
-                file=root,
-            )
-        from pingnav.data.importers import import_ethucy, import_weallwalk
-
-        ds = import_ethucy(root) if name == "ethucy" else import_weallwalk(root)
-        return ds, None, {"source": str(root)}
-    if name == "cohort":
-        from pingnav.building.default import default_building
-        from pingnav.data.cohort import CohortConfig, generate_cohort
-
-        ds, _ = generate_cohort(CohortConfig(seed=seed))
-        return ds, default_building(), {"source": f"generated cohort, seed {seed}"}
-    folder = Path(name)
-    ds = load_dataset(folder)
-    spec = dataset_map_path(ds, folder)
-    plan = load_map(spec) if spec is not None else None
-    return ds, plan, {"source": str(folder)}

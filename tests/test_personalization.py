@@ -1,0 +1,540 @@
+"""Personalization schemes: the step contract and saved state of every scheme, the
+experts' combiner on toy walkers, the new-user model of the weighted experts, the guard
+against exploding updates, and checkpoints that survive being killed mid-write."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import select
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import replace
+from pathlib import Path
+from typing import TypeVar
+
+import numpy as np
+import pytest
+import torch
+
+from pingnav.data.schema import Dataset, UserInfo, Walk, instructions_frame, samples_frame
+from pingnav.dynamics.base import DynamicsModel, load_model, save_model
+from pingnav.dynamics.contract import check_model, make_inputs
+from pingnav.dynamics.lstm import LSTMModel
+from pingnav.dynamics.spec import FeatureSpec, ModelError
+from pingnav.dynamics.transitions import Segment, TransitionSet, build_transitions, slice_segment
+from pingnav.mdp.reparam import wrap
+from pingnav.personalization.schemes import (
+    SCHEME_NAMES,
+    Batch,
+    Experts,
+    Scheme,
+    SchemeConfig,
+    make_scheme,
+    segment_batch,
+    train_expert,
+)
+
+DT = 0.5
+NONE = FeatureSpec(surroundings="none")
+USERS = ("A", "B", "C")
+RATES = {"A": 0.3, "B": -0.3, "C": 0.0}
+"""The earlier users' constant turn rates [rad/s] (all at 1 m/s, heading along the velocity)."""
+ADAPT = SchemeConfig(
+    adapt_iters=20, adapt_lr=0.02, momentum=0.9, l2=1e-4, clip_norm=1.0, explode_factor=10.0
+)
+"""Adaptation pinned here, not taken from the defaults (which are tuned for long streams of
+real walking: a few gentle iterations per batch over many batches). The tests adapt on
+four 30 s batches of toy walkers, so each update takes 20 iterations at 0.02: enough for
+the combiner and the new-user model to learn a toy walker in those four batches."""
+SMALL = replace(ADAPT, pretrain_updates=60, expert_updates=100)
+"""Pretraining just long enough to change every scheme (the contract tests)."""
+EXPERT = replace(ADAPT, expert_updates=250)
+"""Experts that learn their user's constant turn rate (one-step MSE ~1e-5)."""
+BATCH_STEPS = 60
+"""30 s of walking per update."""
+K = TypeVar("K")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread() -> Iterator[None]:
+    """Tiny LSTMs train ~10x faster on one thread than on two busy cores."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+# ---------------------------------------------------------------------------- synthetic data
+def _walk(
+    wid: str,
+    user: str,
+    rho: np.ndarray,
+    beta_dot: np.ndarray,
+    alpha_dot: np.ndarray,
+    rng: np.random.Generator,
+) -> Walk:
+    """The walk of the given steps (speed, velocity-direction and heading rates) from a
+    random start; heading starts along the velocity."""
+    x0, y0 = rng.uniform(-20.0, 20.0, 2)
+    h0 = rng.uniform(-3.0, 3.0)
+    beta = h0 + np.cumsum(beta_dot * DT)
+    x = x0 + np.concatenate([[0.0], np.cumsum(rho * DT * np.cos(beta))])
+    y = y0 + np.concatenate([[0.0], np.cumsum(rho * DT * np.sin(beta))])
+    h = h0 + np.concatenate([[0.0], np.cumsum(alpha_dot * DT)])
+    t = np.arange(len(rho) + 1) * DT
+    pose = np.stack([x, y, wrap(h), np.zeros_like(t)], axis=1)
+    return Walk(wid, user, "r", samples_frame(t, pose, None, wid), instructions_frame([], wid))
+
+
+def _transitions(walks: list[Walk]) -> TransitionSet:
+    users = {w.user_id: UserInfo(w.user_id) for w in walks}
+    return build_transitions(Dataset("synthetic", walks, users, sample_period_s=DT), NONE)
+
+
+def turning(user: str, rate: float, n_walks: int, steps: int, seed: int) -> TransitionSet:
+    """Walks at 1 m/s with a constant turn rate (circles, heading along the velocity)."""
+    rng = np.random.default_rng(seed)
+    ones = np.ones(steps)
+    return _transitions(
+        [_walk(f"{user}{i}", user, ones, rate * ones, rate * ones, rng) for i in range(n_walks)]
+    )
+
+
+def swaying(user: str, n_walks: int, steps: int, seed: int) -> TransitionSet:
+    """Walks straight on at 1 m/s while the heading sways +-0.3 rad every step (a heading
+    rate of +-0.6 rad/s alternating in sign): unlike every walker whose heading follows
+    the velocity, and not a mix of them (the experts all have alpha_dot = beta_dot)."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(steps)
+    walks = []
+    for i in range(n_walks):
+        sway = 0.6 * np.where(k % 2 == 0, 1.0, -1.0) * rng.choice([-1.0, 1.0])
+        walks.append(_walk(f"{user}{i}", user, np.ones(steps), np.zeros(steps), sway, rng))
+    return _transitions(walks)
+
+
+def stream(data: TransitionSet, steps: int = BATCH_STEPS) -> list[list[Segment]]:
+    """``data`` in walking order cut into batches of ``steps`` target steps (a piece of a
+    segment carries the pose before it, so every step after a segment's first is a
+    target exactly once)."""
+    batches: list[list[Segment]] = []
+    cur: list[Segment] = []
+    room = steps
+    for seg in data:
+        a = 1
+        while a < seg.n_steps:
+            k = min(room, seg.n_steps - a)
+            cur.append(slice_segment(seg, a - 1, a + k))
+            a += k
+            room -= k
+            if room == 0:
+                batches.append(cur)
+                cur, room = [], steps
+    if cur:
+        batches.append(cur)
+    return batches
+
+
+@pytest.fixture(scope="module")
+def prior() -> TransitionSet:
+    """Three earlier users, three 30 s walks each."""
+    sets = [turning(u, RATES[u], 3, 60, seed=i + 1) for i, u in enumerate(USERS)]
+    return TransitionSet(NONE, [s for d in sets for s in d], "true", "synthetic")
+
+
+@pytest.fixture(scope="module")
+def experts(prior: TransitionSet) -> list[LSTMModel]:
+    """One person-specific expert per earlier user."""
+    return [train_expert(prior.of_users([u]), EXPERT, seed=i + 1) for i, u in enumerate(USERS)]
+
+
+@pytest.fixture(scope="module")
+def pretrained(prior: TransitionSet) -> dict[str, Scheme]:
+    out = {}
+    for name in SCHEME_NAMES:
+        sc = make_scheme(name, NONE, SMALL)
+        sc.pretrain(prior)
+        out[name] = sc
+    return out
+
+
+@pytest.fixture(scope="module")
+def sway_adapt() -> list[list[Segment]]:
+    """Four 30 s batches of the swaying walker."""
+    b = stream(swaying("S", 4, 61, seed=5))
+    assert len(b) == 4 and all(sum(s.n_steps - 1 for s in x) == BATCH_STEPS for x in b)
+    return b
+
+
+@pytest.fixture(scope="module")
+def sway_test() -> TransitionSet:
+    return swaying("S", 2, 60, seed=6)
+
+
+def with_experts(name: str, prior: TransitionSet, experts: list[LSTMModel]) -> Experts:
+    sc = make_scheme(name, NONE, EXPERT)
+    assert isinstance(sc, Experts)
+    sc.set_units(prior)
+    sc.set_experts(experts, list(USERS))
+    return sc
+
+
+# ---------------------------------------------------------------------------- state helpers
+def weights_of(sc: Scheme) -> dict[str, np.ndarray]:
+    """Every torch tensor of the scheme's modules (state_dict), by name."""
+    return {
+        f"{n}/{k}": v.detach().numpy().copy()
+        for n, mod in sc.modules().items()
+        for k, v in mod.state_dict().items()
+    }
+
+
+def momentum_of(sc: Scheme) -> dict[int, np.ndarray]:
+    """The adaptation optimizer's momentum buffers, by parameter index."""
+    st = sc.optimizer().state_dict()["state"]
+    return {i: s["momentum_buffer"].detach().numpy().copy() for i, s in st.items()}
+
+
+def same(a: Mapping[K, np.ndarray], b: Mapping[K, np.ndarray]) -> bool:
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def predictions(m: DynamicsModel, data: TransitionSet) -> list[np.ndarray]:
+    return [m.predict_sequence(x[None])[0][0] for x, _ in segment_batch(list(data))]
+
+
+# ---------------------------------------------------------------------------- 1. contract
+@pytest.mark.parametrize("name", SCHEME_NAMES)
+def test_every_scheme_keeps_the_contract_and_its_adapted_state_across_save_load(
+    name: str,
+    pretrained: dict[str, Scheme],
+    sway_adapt: list[list[Segment]],
+    sway_test: TransitionSet,
+    tmp_path: Path,
+) -> None:
+    sc = pretrained[name]
+    assert sc.name == name and sc.space == "reparam" and sc.n_updates == 0
+    check_model(sc, tmp_dir=tmp_path)  # save/load needs the schemes registered: imported
+    x = make_inputs(sc, 3, 6, np.random.default_rng(4))
+    fresh = make_scheme(name, NONE, SMALL)
+    # pretraining changed what every scheme predicts (scratch: only its units)
+    assert not np.array_equal(sc.predict_sequence(x)[0], fresh.predict_sequence(x)[0])
+    if isinstance(sc, Experts):
+        assert sc.expert_names == list(USERS)
+        assert len(sc.weights()) == 3 + (name == "experts")
+
+    for b in sway_adapt[:2]:
+        rep = sc.update(segment_batch(b))
+        assert rep.accepted and rep.reason == ""
+        assert math.isfinite(rep.loss_after) and rep.loss_after < rep.loss_before
+    assert sc.n_updates == 2 and sc.events == []
+    check_model(sc, seed=1, tmp_dir=tmp_path)
+
+    path = save_model(sc, tmp_path / f"{name}.npz")
+    back = load_model(path, expect_spec=NONE)
+    assert isinstance(back, Scheme) and type(back) is type(sc)
+    assert back.n_updates == 2 and back.config == sc.config
+    saved = sc.arrays()
+    assert any(k.startswith("opt/") for k in saved)  # momentum buffers are saved
+    assert same(back.arrays(), saved)
+    assert same(momentum_of(back), momentum_of(sc)) and len(momentum_of(sc)) > 0
+    assert all(
+        np.array_equal(p, q)
+        for p, q in zip(predictions(back, sway_test), predictions(sc, sway_test), strict=True)
+    )
+    assert back.one_step_mse(sway_test) == sc.one_step_mse(sway_test)
+
+    # the next update continues exactly where the saved one left off; without the
+    # momentum buffers (a reload that dropped them) it would not
+    forgetful = type(sc).from_arrays(
+        NONE, sc.config_dict(), {k: v for k, v in saved.items() if not k.startswith("opt/")}
+    )
+    assert isinstance(forgetful, Scheme) and same(weights_of(forgetful), weights_of(sc))
+    nxt = segment_batch(sway_adapt[2])
+    for m in (sc, back, forgetful):
+        assert m.update(nxt).accepted
+    assert back.n_updates == sc.n_updates == 3
+    assert same(weights_of(back), weights_of(sc))
+    assert same(momentum_of(back), momentum_of(sc))
+    assert not same(weights_of(forgetful), weights_of(sc))
+
+
+def test_unfitted_schemes_keep_the_contract_too(tmp_path: Path) -> None:
+    for name in SCHEME_NAMES:
+        check_model(make_scheme(name, NONE, SMALL), tmp_dir=tmp_path)
+
+
+# ---------------------------------------------------------------------------- 2. combiner
+@pytest.mark.parametrize("name", ["experts", "experts_ns"])
+def test_the_combiner_turns_to_the_expert_of_the_walker(
+    name: str, prior: TransitionSet, experts: list[LSTMModel]
+) -> None:
+    for e, u in zip(experts, USERS, strict=True):  # each expert knows its own walker
+        assert e.one_step_mse(prior.of_users([u])) < 1e-3
+    sc = with_experts(name, prior, experts)
+    w0 = sc.weights()
+    # the experts' mean to start with: 1/M on the diagonal of each member's 3 x 3 block,
+    # which weights() averages (with the zeros off it) to 1/(3M)
+    assert np.allclose(w0[:3], 1.0 / (3 * len(USERS)))
+    if name == "experts":
+        assert w0[3] == 0.0  # the new-user model has no say yet
+    walker_b = turning("B", RATES["B"], 4, 61, seed=21)  # new walks of user B
+    held_out = turning("B", RATES["B"], 2, 60, seed=22)
+    mse0 = sc.one_step_mse(held_out)
+    batches = stream(walker_b)
+    assert len(batches) == 4
+    for b in batches:
+        assert sc.update(segment_batch(b)).accepted
+    w = sc.weights()
+    others = np.delete(w, 1)
+    assert w[1] > 1.4 * w0[1]  # B's expert gained weight ...
+    assert w[1] > 1.4 * others.max()  # ... and has more than any other member
+    assert np.all(np.abs(w[[0, 2]] - w0[[0, 2]]) < 0.3 * w0[0])  # A's and C's kept theirs
+    assert sc.one_step_mse(held_out) < 0.01 * mse0
+
+
+# ---------------------------------------------------------------------------- 3. new user
+def test_the_new_user_model_learns_what_no_mix_of_experts_can(
+    prior: TransitionSet,
+    experts: list[LSTMModel],
+    sway_adapt: list[list[Segment]],
+    sway_test: TransitionSet,
+) -> None:
+    # (ADAPT: with 20 iterations at 0.02 per update, four updates teach the new-user model)
+    with_nu = with_experts("experts", prior, experts)
+    without = with_experts("experts_ns", prior, experts)
+    mse0 = with_nu.one_step_mse(sway_test)
+    assert without.one_step_mse(sway_test) == pytest.approx(mse0)  # new-user weight 0
+    for b in sway_adapt:
+        batch = segment_batch(b)
+        assert with_nu.update(batch).accepted and without.update(batch).accepted
+    mse_nu, mse_ns = with_nu.one_step_mse(sway_test), without.one_step_mse(sway_test)
+    assert mse_nu < 0.05 * mse0  # learned the sway
+    assert mse_ns > 0.5 * mse0  # the experts' outputs cannot make it
+    assert mse_nu < 0.1 * mse_ns
+    w = with_nu.weights()
+    assert w[3] == w.max()  # the new-user model carries the prediction
+
+
+# ---------------------------------------------------------------------------- 4. the guard
+def _nan_targets(batch: Batch) -> Batch:
+    (x, y), *rest = batch
+    y = y.copy()
+    y[len(y) // 2, 0] = np.nan
+    return [(x, y), *rest]
+
+
+def _inf_inputs(batch: Batch) -> Batch:
+    (x, y), *rest = batch
+    x = x.copy()
+    x[3, 1] = np.inf
+    return [(x, y), *rest]
+
+
+@pytest.mark.parametrize("scheme", ["scratch", "experts"])
+@pytest.mark.parametrize("bad", ["nan_targets", "inf_inputs", "absurd_lr"])
+def test_a_bad_update_is_rejected_and_undone(
+    scheme: str,
+    bad: str,
+    prior: TransitionSet,
+    experts: list[LSTMModel],
+    sway_adapt: list[list[Segment]],
+) -> None:
+    if scheme == "experts":
+        sc: Scheme = with_experts(scheme, prior, experts)
+    else:
+        sc = make_scheme(scheme, NONE, EXPERT)
+        sc.pretrain(prior)
+    good = [segment_batch(b) for b in sway_adapt]
+    assert sc.update(good[0]).accepted  # momentum to keep
+    w1, m1, p1 = weights_of(sc), momentum_of(sc), sc.arrays()
+    assert len(m1) == len(sc.trainable())
+    lr = sc.config.adapt_lr
+    opt = sc.optimizer()
+    if bad == "absurd_lr":  # SGD steps are taken (and explode), then must be undone
+        for g in opt.param_groups:
+            g["lr"] = 1e6
+        batch = good[1]
+    else:
+        batch = _nan_targets(good[1]) if bad == "nan_targets" else _inf_inputs(good[1])
+    rep = sc.update(batch)
+    assert not rep.accepted
+    # (an absurd rate blows the loss up, or past float range after a few steps)
+    want = r"loss exploded|non-finite loss" if bad == "absurd_lr" else r"non-finite loss or grad"
+    assert re.match(want, rep.reason), rep.reason
+    assert sc.events == [{"update": 1, "event": "rejected", "reason": rep.reason}]
+    assert sc.n_updates == 1
+    assert same(weights_of(sc), w1) and same(momentum_of(sc), m1) and same(sc.arrays(), p1)
+    assert all(torch.isfinite(p).all() for p in sc.trainable())
+
+    for g in sc.optimizer().param_groups:
+        g["lr"] = lr
+    rep = sc.update(good[1])  # a good update after the bad one goes through
+    assert rep.accepted and rep.loss_after < rep.loss_before
+    assert sc.n_updates == 2 and len(sc.events) == 1
+    assert not same(weights_of(sc), w1)
+
+
+def test_an_absurd_adaptation_rate_is_refused_from_the_first_update(
+    prior: TransitionSet, sway_adapt: list[list[Segment]], tmp_path: Path
+) -> None:
+    sc = make_scheme("finetune_mh", NONE, replace(SMALL, pretrain_updates=20, adapt_lr=1e6))
+    sc.pretrain(prior)
+    w0 = weights_of(sc)
+    saved = save_model(sc, tmp_path / "before.npz")
+    for k, b in enumerate(sway_adapt[:2]):
+        rep = sc.update(segment_batch(b))
+        assert not rep.accepted and rep.loss_after == rep.loss_before
+        assert re.match(r"loss exploded|non-finite", rep.reason), rep.reason
+        assert len(sc.events) == k + 1 and sc.events[k]["update"] == 0
+    assert sc.n_updates == 0 and same(weights_of(sc), w0)
+    assert momentum_of(sc) == {}  # no momentum left behind either
+    assert same(load_model(saved).arrays(), sc.arrays())
+
+
+# ---------------------------------------------------------------------------- 5. checkpoints
+CHILD = r"""
+import os, sys
+import torch
+torch.set_num_threads(1)
+from pingnav.dynamics.base import save_model
+from pingnav.dynamics.spec import FeatureSpec
+from pingnav.personalization.schemes import SchemeConfig, make_scheme
+
+path = sys.argv[1]
+versions = [
+    make_scheme("finetune", FeatureSpec(surroundings="none"), SchemeConfig(seed=s))
+    for s in (11, 12)
+]
+versions[1].n_updates = 1
+sys.stdout.write("ready\n")
+sys.stdout.flush()
+for _ in sys.stdin:  # one saver per line: it saves once, says its pid, then saves on
+    pid = os.fork()
+    if pid == 0:
+        try:
+            save_model(versions[0], path)
+            sys.stdout.write(f"{os.getpid()}\n")
+            sys.stdout.flush()
+            i = 1
+            while True:
+                save_model(versions[i % 2], path)
+                i += 1
+        finally:
+            os._exit(1)
+    _, status = os.waitpid(pid, 0)
+    sys.stdout.write(f"{status}\n")
+    sys.stdout.flush()
+"""
+"""A process that builds two versions of a scheme once (importing torch takes seconds),
+then forks a saver each time it is asked: the saver writes the versions in turn to the
+same path as fast as it can until it is killed."""
+
+
+def _line(proc: subprocess.Popen[bytes], timeout: float = 60.0) -> str:
+    assert proc.stdout is not None
+    fd, buf = proc.stdout.fileno(), b""
+    end = time.monotonic() + timeout
+    while not buf.endswith(b"\n"):
+        ready, _, _ = select.select([fd], [], [], max(0.0, end - time.monotonic()))
+        assert ready, f"no word from the saving process in {timeout} s"
+        chunk = os.read(fd, 1)
+        assert chunk, f"the saving process ended (exit code {proc.poll()})"
+        buf += chunk
+    return buf.decode().strip()
+
+
+def test_a_checkpoint_killed_mid_save_is_always_whole(tmp_path: Path) -> None:
+    folder = tmp_path / "ckpt"
+    folder.mkdir()
+    path = folder / "scheme.npz"
+    versions = []
+    for s in (11, 12):
+        v = make_scheme("finetune", NONE, SchemeConfig(seed=s))
+        v.n_updates = s - 11
+        versions.append(v.arrays())
+    assert not same(versions[0], versions[1])
+    temp = re.compile(rf"^\.{re.escape(path.name)}\..+\.npz$")  # save_model's temporary files
+    rng = np.random.default_rng(2024)
+    leftovers, saver = 0, 0
+    err_file = tmp_path / "child.err"
+    with err_file.open("wb") as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", CHILD, str(path)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=err,
+        )
+    assert proc.stdin is not None
+    try:
+        assert _line(proc) == "ready"
+        for _ in range(5):
+            proc.stdin.write(b"go\n")
+            proc.stdin.flush()
+            saver = int(_line(proc))  # it has saved once: the file exists
+            assert path.is_file()
+            time.sleep(rng.uniform(0.05, 0.3))
+            try:
+                os.kill(saver, signal.SIGKILL)
+            except ProcessLookupError:
+                pytest.fail(f"the saver died before the kill: {err_file.read_text()}")
+            status = int(_line(proc))
+            saver = 0
+            assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL
+            loaded = load_model(path, expect_spec=NONE)  # the checkpoint itself loads ...
+            assert isinstance(loaded, Scheme) and loaded.name == "finetune"
+            got = loaded.arrays()
+            which = [i for i, v in enumerate(versions) if same(got, v)]
+            assert len(which) == 1  # ... as one of the two versions, exactly
+            assert loaded.config.seed == 11 + which[0] and loaded.n_updates == which[0]
+            others = [p.name for p in folder.iterdir() if p != path]
+            assert all(temp.match(n) for n in others), others  # nothing else was written
+            leftovers = len(others)
+        proc.stdin.close()
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if saver:
+            try:
+                os.kill(saver, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    # the kills came mid-write (a save is ~99% writing): the temporary files were left
+    assert leftovers >= 1
+
+
+# ---------------------------------------------------------------------------- 6. bad asks
+def test_unknown_schemes_and_empty_batches(
+    prior: TransitionSet, sway_adapt: list[list[Segment]]
+) -> None:
+    with pytest.raises(ModelError, match=r"unknown scheme 'experts_mh'; known: scratch, "):
+        make_scheme("experts_mh", NONE)
+    sc = make_scheme("scratch", NONE, EXPERT)
+    sc.pretrain(prior)
+    assert sc.update(segment_batch(sway_adapt[0])).accepted
+    before, m = weights_of(sc), momentum_of(sc)
+    d = NONE.input_size
+    empty = np.zeros((0, d), np.float32), np.zeros((0, 3), np.float32)
+    for batch in ([], [empty], segment_batch([slice_segment(sway_adapt[1][0], 0, 1)])):
+        rep = sc.update(batch)
+        assert not rep.accepted and rep.reason == "empty batch"
+        assert sc.n_updates == 1 and sc.events == []
+        assert same(weights_of(sc), before) and same(momentum_of(sc), m)
+
+
+def test_segment_batch_gives_teacher_forced_sequences(sway_adapt: list[list[Segment]]) -> None:
+    segs = sway_adapt[0]
+    batch = segment_batch([*segs, slice_segment(segs[0], 0, 1)])  # a one-step piece: dropped
+    assert len(batch) == len(segs)
+    for (x, y), s in zip(batch, segs, strict=True):
+        assert x.shape == (s.n_steps - 1, NONE.input_size) and y.shape == (s.n_steps - 1, 3)
+        assert x.dtype == y.dtype == np.float32
+        assert np.allclose(x[1:, :3], y[:-1])  # the input carries the previous target
+        assert np.allclose(y, s.reparam[1:])
