@@ -142,19 +142,65 @@ class LSTMModel(DynamicsModel):
         return self._cells
 
     def step(self, inputs: np.ndarray, state: State) -> tuple[np.ndarray, State]:
-        x = torch.from_numpy(self._norm_in(self.check_inputs(inputs)))
-        h0, c0 = (torch.from_numpy(np.ascontiguousarray(s)) for s in state)
-        hs, cs = [], []
+        # One LSTM step computed feature-major (features x batch), read straight from the
+        # nn.LSTM's parameters (nothing cached: training and loading need no care). A
+        # layer's gates are one product ``[W_ih, b_ih + b_hh, W_hh] @ [x; 1; h]`` giving a
+        # ``4H x B`` block whose gates are contiguous runs of rows, so the activations run
+        # in place on contiguous memory. The new state is returned as batch-first views of
+        # ``layers x hidden x batch`` arrays; a state in that layout (the one a previous
+        # step returned) is read without a copy, any other one is copied once. Inputs in
+        # Fortran order (``x^T`` contiguous, as rollouts build them) are read without a
+        # transposition; the prediction is a Fortran-ordered ``B x 3`` array.
+        x = self.check_inputs(inputs)
+        b = x.shape[0]
+        hh, layers = self.config.hidden, self.config.layers
+        h0, c0 = state
+        if h0.shape != (b, layers, hh) or c0.shape != (b, layers, hh):
+            raise ModelError(
+                f"{self.name}: the state must be two {b} x {layers} x {hh} arrays, not "
+                f"{' and '.join('x'.join(map(str, s.shape)) for s in state)}"
+            )
+        h0t = np.ascontiguousarray(h0.transpose(1, 2, 0), dtype=np.float32)  # L x H x B
+        c0t = np.ascontiguousarray(c0.transpose(1, 2, 0), dtype=np.float32)
+        h_new = np.empty((layers, hh, b), dtype=np.float32)
+        c_new = np.empty((layers, hh, b), dtype=np.float32)
+        lstm = self.net.lstm
+        below = x.T  # the layer's input, features x batch
         with torch.inference_mode():
-            inp = x
-            for i, cell in enumerate(self.cells()):
-                h, c = cell(inp, (h0[:, i], c0[:, i]))
-                hs.append(h)
-                cs.append(c)
-                inp = h
-            y = self.net.head(inp)
-        new = (torch.stack(hs, 1).numpy(), torch.stack(cs, 1).numpy())
-        return self._denorm_out(y.numpy()), new
+            for i in range(layers):
+                n_in = below.shape[0]
+                xh = np.empty((n_in + 1 + hh, b), dtype=np.float32)
+                xh[:n_in] = below
+                if i == 0:  # the previous step's standardization (as _norm_in)
+                    xh[:STEP_SIZE] -= self.in_mean[:, None]
+                    xh[:STEP_SIZE] /= self.in_std[:, None]
+                xh[n_in] = 1.0
+                xh[n_in + 1 :] = h0t[i]
+                w = torch.cat(
+                    [
+                        getattr(lstm, f"weight_ih_l{i}"),
+                        (getattr(lstm, f"bias_ih_l{i}") + getattr(lstm, f"bias_hh_l{i}"))[:, None],
+                        getattr(lstm, f"weight_hh_l{i}"),
+                    ],
+                    dim=1,
+                )
+                g = torch.mm(w, torch.from_numpy(xh))
+                # PyTorch's gate order: input, forget, cell, output
+                gi, gf, gc, go = g.split(hh, 0)
+                g[: 2 * hh].sigmoid_()
+                gc.tanh_()
+                go.sigmoid_()
+                c = torch.from_numpy(c_new[i])
+                torch.mul(gf, torch.from_numpy(c0t[i]), out=c)
+                c.addcmul_(gi, gc)
+                h = torch.from_numpy(h_new[i])
+                torch.tanh(c, out=h)
+                h.mul_(go)
+                below = h_new[i]
+            head = self.net.head
+            y = torch.addmm(head.bias[:, None], head.weight, torch.from_numpy(below))  # 3 x B
+        new = (h_new.transpose(2, 0, 1), c_new.transpose(2, 0, 1))
+        return self._denorm_out(y.numpy().T), new
 
     def predict_sequence(
         self, inputs: np.ndarray, state: State | None = None

@@ -152,7 +152,7 @@ def rollout_from(
             feat = features_fn(x, y, a, cur.floor)
             t_feat += time.perf_counter() - t0
         t0 = time.perf_counter()
-        inp = np.concatenate([prev, planned[:, j], feat], axis=1).astype(np.float32)
+        inp = _step_inputs(prev, planned[:, j], feat)
         out, st = model.step(inp, st)
         t_model += time.perf_counter() - t0
         if model.space == "reparam":
@@ -194,6 +194,20 @@ def rollout(
         planned = np.concatenate([planned, pad], axis=1)
     cur = warm_start(model, history, features_fn)
     return rollout_from(model, cur, planned[:, :n], features_fn)
+
+
+def _step_inputs(prev: np.ndarray, action: np.ndarray, feat: np.ndarray) -> np.ndarray:
+    """``[prev, action, feat]`` as one ``B x D`` float32 array: the values of concatenating
+    and casting, filled in place in Fortran order (the transposed layout a model's
+    feature-major step reads without copying)."""
+    if not (prev.ndim == action.ndim == feat.ndim == 2 and len(prev) == len(action) == len(feat)):
+        return np.concatenate([prev, action, feat], axis=1).astype(np.float32)
+    a, b = prev.shape[1], prev.shape[1] + action.shape[1]
+    inp_t = np.empty((b + feat.shape[1], len(prev)), dtype=np.float32)
+    inp_t[:a] = prev.T
+    inp_t[a:b] = action.T
+    inp_t[b:] = feat.T
+    return inp_t.T
 
 
 def _last_direction(pose: np.ndarray, beta0: np.ndarray) -> np.ndarray:

@@ -87,12 +87,27 @@ class _FloorTable:
 
 
 @dataclass
+class _JointTables:
+    """The obstacle tables of several floors side by side, for batches of mixed floors:
+    one pass of look-ups over all the poses instead of one per floor."""
+
+    levels: np.ndarray  # (k,) int64, increasing
+    origin: np.ndarray  # (k, 2)
+    rows: np.ndarray  # (k,) int64
+    cols: np.ndarray  # (k,) int64
+    cell_base: np.ndarray  # (k,) int64: where each floor's cells start in ``cells``
+    cells: np.ndarray  # (sum rows * cols,) int32: row in ``packed``, -1 outside walkable space
+    packed: np.ndarray  # (sum n_dom, n_dirs) <u4; each floor's table is a view of its rows
+
+
+@dataclass
 class EgoFeatures:
     """Ego-centric features of a :class:`FloorPlan`; floor tables are built on first use."""
 
     plan: FloorPlan
     bins: EgoBins = field(default_factory=EgoBins)
     _tables: dict[int, _FloorTable] = field(default_factory=dict, init=False, repr=False)
+    _joint: _JointTables | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def n_landmark_types(self) -> int:
@@ -109,13 +124,12 @@ class EgoFeatures:
     ) -> np.ndarray:
         """Obstacle occupancy, ``N x n_bins`` bool, for poses given as arrays of length N."""
         x, y, h, f = _as_batch(x, y, heading_rad, floor)
-        out = np.ones((len(x), self.bins.n_bins), dtype=bool)
-        for level, sel in _by_floor(f):
-            if level not in self.plan.floors:
-                continue
-            table = self.table(level)
-            out[sel] = self._obstacles_on(table, x[sel], y[sel], h[sel])
-        return out
+        level = _single_floor(f)
+        if level is None:  # mixed floors (or no pose): one pass over the joint tables
+            return self._unpack(self._packed_joint(x, y, h, f))
+        if level not in self.plan.floors:
+            return np.ones((len(x), self.bins.n_bins), dtype=bool)
+        return self._unpack(self._packed_on(self.table(level), x, y, h))
 
     def landmark_bins(
         self, x: np.ndarray, y: np.ndarray, heading_rad: np.ndarray, floor: np.ndarray | int
@@ -151,26 +165,107 @@ class EgoFeatures:
 
     # ------------------------------------------------------------------ internals
     def _cells(self, t: _FloorTable, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        if t.cell_index.size == 0:
+            return np.full(len(x), -1, dtype=np.int64)
         res = self.bins.raster_m
         col = np.floor((x - t.origin[0]) / res).astype(np.int64)
         row = np.floor((y - t.origin[1]) / res).astype(np.int64)
         rows, cols = t.shape
         inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
-        idx = np.full(len(x), -1, dtype=np.int64)
-        idx[inside] = t.cell_index[row[inside], col[inside]]
-        return idx
+        # one flat look-up (cell 0 stands in for the poses off the raster, then -1)
+        flat = np.where(inside, row * cols + col, 0)
+        return np.where(inside, t.cell_index.reshape(-1)[flat], np.int64(-1))
+
+    def _packed_on(self, t: _FloorTable, x: np.ndarray, y: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """The packed obstacle bits (``<u4``, bit = bin) of poses on one floor; all bits
+        are set outside the walkable space."""
+        b = self.bins
+        if len(t.packed) == 0:  # nothing walkable on this floor
+            return np.full(len(x), 0xFFFFFFFF, dtype="<u4")
+        idx = self._cells(t, x, y)
+        ok = idx >= 0
+        hb = np.rint(h / math.radians(b.heading_step_deg)).astype(np.int64) % b.n_dirs
+        got = t.packed.reshape(-1)[np.where(ok, idx, 0) * b.n_dirs + hb]
+        return np.where(ok, got, np.uint32(0xFFFFFFFF)).astype("<u4", copy=False)
+
+    def _packed_joint(
+        self, x: np.ndarray, y: np.ndarray, h: np.ndarray, f: np.ndarray
+    ) -> np.ndarray:
+        """:meth:`_packed_on` for poses on any floors at once (all bits set for the poses on
+        floors the plan does not have)."""
+        b = self.bins
+        j, k, known = self._joint_for(f)
+        if j is None or j.cells.size == 0 or len(j.packed) == 0:
+            return np.full(len(x), 0xFFFFFFFF, dtype="<u4")
+        # the cell arithmetic of _cells, with each pose's floor's origin and shape
+        col = np.floor((x - j.origin[k, 0]) / b.raster_m).astype(np.int64)
+        row = np.floor((y - j.origin[k, 1]) / b.raster_m).astype(np.int64)
+        cols = j.cols[k]
+        inside = known & (row >= 0) & (row < j.rows[k]) & (col >= 0) & (col < cols)
+        flat = np.where(inside, j.cell_base[k] + row * cols + col, 0)
+        idx = np.where(inside, j.cells[flat], np.int32(-1))
+        ok = idx >= 0
+        hb = np.rint(h / math.radians(b.heading_step_deg)).astype(np.int64) % b.n_dirs
+        got = j.packed.reshape(-1)[np.where(ok, idx, 0) * np.int64(b.n_dirs) + hb]
+        return np.where(ok, got, np.uint32(0xFFFFFFFF)).astype("<u4", copy=False)
+
+    def _joint_for(self, f: np.ndarray) -> tuple[_JointTables | None, np.ndarray, np.ndarray]:
+        """The joint tables holding every floor of ``f`` that the plan has (joined anew
+        when one is missing), each pose's slot in them and whether its floor is there."""
+        j = self._joint
+        if j is not None:
+            k, known = _slots(j.levels, f)
+            if known.all():
+                return j, k, known
+            have = set(j.levels.tolist())
+        else:
+            known = np.zeros(len(f), dtype=bool)
+            have = set()
+        missing = ({int(v) for v in np.unique(f[~known])} & set(self.plan.floors)) - have
+        if missing:
+            j = self._join(have | missing)
+        if j is None:
+            return None, np.zeros(len(f), dtype=np.int64), known
+        k, known = _slots(j.levels, f)
+        return j, k, known
+
+    def _join(self, levels: set[int]) -> _JointTables:
+        """Join the tables of ``levels`` (at least one; built if needed); the floor tables'
+        ``packed`` become views of the joint one, so the tables are held once."""
+        order = sorted(levels)
+        tables = [self.table(lv) for lv in order]
+        sizes = [t.shape[0] * t.shape[1] for t in tables]
+        n_dom = [len(t.packed) for t in tables]
+        dom_base = np.concatenate([[0], np.cumsum(n_dom)[:-1]]).astype(np.int64)
+        cells = np.concatenate(
+            [
+                np.where(t.cell_index >= 0, t.cell_index + base, -1).reshape(-1)
+                for t, base in zip(tables, dom_base, strict=True)
+            ]
+        ).astype(np.int32)
+        packed = np.concatenate([t.packed for t in tables])
+        for t, base, n in zip(tables, dom_base, n_dom, strict=True):
+            t.packed = packed[base : base + n]
+        self._joint = _JointTables(
+            levels=np.asarray(order, dtype=np.int64),
+            origin=np.array([t.origin for t in tables], dtype=float).reshape(-1, 2),
+            rows=np.array([t.shape[0] for t in tables], dtype=np.int64),
+            cols=np.array([t.shape[1] for t in tables], dtype=np.int64),
+            cell_base=np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64),
+            cells=cells,
+            packed=packed,
+        )
+        return self._joint
+
+    def _unpack(self, packed: np.ndarray) -> np.ndarray:
+        """``N x n_bins`` bool from packed bits."""
+        bits = np.unpackbits(packed.view(np.uint8).reshape(-1, 4), axis=1, bitorder="little")
+        return bits[:, : self.bins.n_bins].view(bool)
 
     def _obstacles_on(
         self, t: _FloorTable, x: np.ndarray, y: np.ndarray, h: np.ndarray
     ) -> np.ndarray:
-        b = self.bins
-        idx = self._cells(t, x, y)
-        ok = idx >= 0
-        hb = np.rint(h / math.radians(b.heading_step_deg)).astype(np.int64) % b.n_dirs
-        packed = np.full(len(x), 0xFFFFFFFF, dtype="<u4")
-        packed[ok] = t.packed[idx[ok], hb[ok]]
-        bits = np.unpackbits(packed.view(np.uint8).reshape(-1, 4), axis=1, bitorder="little")
-        return bits[:, : b.n_bins].view(bool)
+        return self._unpack(self._packed_on(t, x, y, h))
 
     def _landmarks_on(
         self, t: _FloorTable, x: np.ndarray, y: np.ndarray, h: np.ndarray
@@ -276,10 +371,25 @@ def _as_batch(
     xa = np.atleast_1d(np.asarray(x, dtype=float))
     ya = np.atleast_1d(np.asarray(y, dtype=float))
     ha = np.atleast_1d(np.asarray(h, dtype=float))
-    fa = np.broadcast_to(np.atleast_1d(np.asarray(f, dtype=np.int64)), xa.shape)
+    fa = np.atleast_1d(np.asarray(f, dtype=np.int64))
+    if fa.shape != xa.shape:
+        fa = np.broadcast_to(fa, xa.shape)
     if not (xa.shape == ya.shape == ha.shape) or xa.ndim != 1:
         raise ValueError("x, y and heading_rad must be 1-D arrays of one length")
     return xa, ya, ha, fa
+
+
+def _single_floor(f: np.ndarray) -> int | None:
+    """The floor of a batch whose poses are all on one floor; None when mixed or empty."""
+    if len(f) and f[0] == f[-1] and (f == f[0]).all():
+        return int(f[0])
+    return None
+
+
+def _slots(levels: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each floor's index in the increasing ``levels`` and whether it is one of them."""
+    k = np.minimum(np.searchsorted(levels, f), len(levels) - 1)
+    return k, levels[k] == f
 
 
 def _by_floor(f: np.ndarray) -> list[tuple[int, np.ndarray | slice]]:
@@ -288,5 +398,9 @@ def _by_floor(f: np.ndarray) -> list[tuple[int, np.ndarray | slice]]:
         return []
     if f[0] == f[-1] and (f == f[0]).all():
         return [(int(f[0]), slice(None))]
-    levels = np.unique(f)
-    return [(int(lv), np.nonzero(f == lv)[0]) for lv in levels]
+    lo, hi = int(f.min()), int(f.max())
+    if hi - lo < 1024:  # floor numbers are small: count them rather than sort
+        levels = np.flatnonzero(np.bincount(f - lo)) + lo
+    else:
+        levels = np.unique(f)
+    return [(int(lv), np.flatnonzero(f == lv)) for lv in levels]
