@@ -24,6 +24,7 @@ from pingnav.data.schema import Dataset, resample
 from pingnav.dynamics.spec import FeatureSpec, ModelError, SurroundingsEncoder
 from pingnav.mdp.actions import (
     ENCODING_SIZE,
+    INSTRUCTION_TYPES,
     SILENCE,
     TURN_TYPES,
     encode_batch,
@@ -243,4 +244,46 @@ def slice_segment(seg: Segment, a: int, b: int) -> Segment:
         seg.actions[a : b + 1],
         seg.turn_onset[a : b + 1],
         seg.features[a : b + 1],
+    )
+
+
+def make_segment(
+    pose: np.ndarray,
+    actions: np.ndarray,
+    floor: int,
+    spec: FeatureSpec,
+    encoder: SurroundingsEncoder | None,
+    *,
+    user_id: str = "",
+    walk_id: str = "",
+    route_id: str = "",
+    t0_s: float = 0.0,
+) -> Segment:
+    """A :class:`Segment` of ``(T+1) x 3`` poses (x, y, heading) ``spec.dt_s`` apart on one
+    floor, with the ``(T+1) x 27`` instructions given at them (an agent's own log)."""
+    p = np.asarray(pose, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) < 2 or actions.shape != (len(p), ENCODING_SIZE):
+        raise ModelError("a segment needs (T+1) x 3 poses, T >= 1, and (T+1) x 27 actions")
+    x, y, h = p[:, 0], p[:, 1], wrap(p[:, 2])
+    dt = spec.dt_s
+    rep = reparameterize(x, y, h, dt)
+    vel = np.stack([np.diff(x) / dt, np.diff(y) / dt, wrap(np.diff(h)) / dt], axis=1)
+    beta_in = h[0] + np.concatenate([[0.0], np.cumsum(rep[:, 1] * dt)])
+    feats = encoder(x, y, h, floor) if encoder is not None else np.zeros((len(p), 0), np.float32)
+    nt = len(INSTRUCTION_TYPES)
+    turn_index = [INSTRUCTION_TYPES.index(t) for t in TURN_TYPES]
+    turn = np.isin(np.argmax(actions[:, :nt], axis=1), turn_index)
+    return Segment(
+        user_id,
+        walk_id,
+        route_id,
+        int(floor),
+        t0_s + dt * np.arange(len(p)),
+        np.stack([x, y, h], axis=1),
+        rep,
+        vel,
+        wrap(beta_in),
+        np.asarray(actions, dtype=np.float32),
+        turn,
+        feats,
     )

@@ -1,0 +1,205 @@
+"""The planner's action set: a small fixed vocabulary of instructions (paper Sec. 3).
+
+The paper clusters NavCog's ~100 utterances into semantic groups; a planner picks among
+a few representatives of them. :data:`PLANNER_VOCABULARY` (index: instruction):
+
+==  =======================  =========================================================
+ 0  ``silence``              say nothing (:data:`~pingnav.mdp.actions.SILENCE`)
+ 1  ``forward``              "Proceed N meters" (FORWARD, ahead, ``FORWARD_AMOUNT_M``)
+ 2  ``turn_left``            "Turn left" (TURN, left, 90 deg)
+ 3  ``turn_right``           "Turn right" (TURN, right, 90 deg)
+ 4  ``slight_left``          "Make a slight left turn" (SLIGHT_TURN, left, 30 deg)
+ 5  ``slight_right``         "Make a slight right turn" (SLIGHT_TURN, right, 30 deg)
+ 6  ``diagonal_left``        "Turn diagonally to the left" (DIAGONAL_TURN, left, 45 deg)
+ 7  ``diagonal_right``       "Turn diagonally to the right" (DIAGONAL_TURN, right, 45 deg)
+ 8  ``u_turn``               "Make a u-turn" (TURN, left, 180 deg)
+ 9  ``approaching_left``     "Approaching" a left turn (APPROACHING, left)
+10  ``approaching_right``    "Approaching" a right turn (APPROACHING, right)
+11  ``floor_change``         "Take the elevator to floor N" (INFORMATION)
+==  =======================  =========================================================
+
+The forward entry keeps one fixed amount (``FORWARD_AMOUNT_M`` = 10 m, the 10-20 m
+bucket) so that its encoding is fixed; an executor may speak the actual distance to the
+next turn instead (:class:`~pingnav.envs.navigation.NavigationEnv` does). The floor-change
+entry carries no floor; the executor must fill in the route's next floor (without it a
+blind walker cannot leave a floor, and every route of the default building changes
+floors): :func:`realize` does both, :func:`next_floor` finds the floor.
+Landmark, obstacle and information messages other than the floor change are left out;
+vibrations are not spoken actions and are not in the set either.
+
+:func:`encode_vocabulary` gives the ``V x 27`` encodings (:meth:`Instruction.encode`)
+for a dynamics model; :func:`nearest_index` maps any instruction (NavCog's, say) to the
+closest entry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import cache
+
+import numpy as np
+
+from pingnav.building.route import Route
+from pingnav.mdp.actions import (
+    ENCODING_SIZE,
+    SILENCE,
+    Direction,
+    Instruction,
+    InstructionType,
+)
+
+__all__ = [
+    "FORWARD_AMOUNT_M",
+    "PLANNER_VOCABULARY",
+    "VOCABULARY_NAMES",
+    "encode_vocabulary",
+    "index_of",
+    "instruction_of",
+    "nearest_index",
+    "next_floor",
+    "realize",
+]
+
+FORWARD_AMOUNT_M = 10.0
+"""The amount [m] of the vocabulary's forward instruction (its 10-20 m bucket)."""
+
+_T = InstructionType
+_L, _R = Direction.LEFT, Direction.RIGHT
+
+PLANNER_VOCABULARY: tuple[Instruction, ...] = (
+    SILENCE,
+    Instruction(_T.FORWARD, Direction.AHEAD, FORWARD_AMOUNT_M),
+    Instruction(_T.TURN, _L, 90.0),
+    Instruction(_T.TURN, _R, 90.0),
+    Instruction(_T.SLIGHT_TURN, _L, 30.0),
+    Instruction(_T.SLIGHT_TURN, _R, 30.0),
+    Instruction(_T.DIAGONAL_TURN, _L, 45.0),
+    Instruction(_T.DIAGONAL_TURN, _R, 45.0),
+    Instruction(_T.TURN, _L, 180.0),
+    Instruction(_T.APPROACHING, _L),
+    Instruction(_T.APPROACHING, _R),
+    Instruction(_T.INFORMATION),
+)
+"""The planner's instructions; index 0 is silence (see the module docstring)."""
+
+VOCABULARY_NAMES: tuple[str, ...] = (
+    "silence",
+    "forward",
+    "turn_left",
+    "turn_right",
+    "slight_left",
+    "slight_right",
+    "diagonal_left",
+    "diagonal_right",
+    "u_turn",
+    "approaching_left",
+    "approaching_right",
+    "floor_change",
+)
+"""A short name of each entry of :data:`PLANNER_VOCABULARY`."""
+
+SILENCE_INDEX = 0
+FORWARD_INDEX = 1
+U_TURN_INDEX = 8
+FLOOR_CHANGE_INDEX = 11
+
+_TURN_ENTRIES = {
+    (ins.type, ins.direction, ins.amount): i
+    for i, ins in enumerate(PLANNER_VOCABULARY)
+    if ins.is_turn
+}
+
+
+def instruction_of(index: int) -> Instruction:
+    """The vocabulary's instruction number ``index`` (``IndexError`` outside it)."""
+    i = int(index)
+    if not 0 <= i < len(PLANNER_VOCABULARY):
+        raise IndexError(f"action {index} is not in 0..{len(PLANNER_VOCABULARY) - 1}")
+    return PLANNER_VOCABULARY[i]
+
+
+def index_of(name: str) -> int:
+    """The index of the entry called ``name`` (:data:`VOCABULARY_NAMES`)."""
+    try:
+        return VOCABULARY_NAMES.index(name)
+    except ValueError:
+        raise KeyError(f"no vocabulary entry {name!r}") from None
+
+
+@cache
+def _encodings() -> np.ndarray:
+    m = np.stack([ins.encode() for ins in PLANNER_VOCABULARY]).astype(np.float32)
+    m.setflags(write=False)
+    return m
+
+
+def encode_vocabulary() -> np.ndarray:
+    """``V x 27`` float32: row ``i`` is ``PLANNER_VOCABULARY[i].encode()`` (a copy)."""
+    out = _encodings().copy()
+    assert out.shape == (len(PLANNER_VOCABULARY), ENCODING_SIZE)
+    return out
+
+
+def nearest_index(ins: Instruction | None) -> int:
+    """The vocabulary entry closest to ``ins``.
+
+    - silence, vibrations, landmark / obstacle messages, plain information: silence (0);
+    - forward ("Proceed N meters[, and <turn>]", "Go straight") and the distance to a
+      point of interest: forward (1);
+    - a turn of more than 150 deg: the u-turn; any other turn: the entry of its side whose
+      angle is nearest (30, 45 or 90 deg; the turn types' default angles when it has no
+      amount), the type breaking ties; a smaller turn without a side: silence;
+    - approaching: the entry of its side (left without one: the walker slows down alike);
+    - an elevator / stairs message (information with a floor): the floor change.
+    """
+    if ins is None:
+        return SILENCE_INDEX
+    t = ins.type
+    if t in (_T.FORWARD, _T.POI_DISTANCE):
+        return FORWARD_INDEX
+    if t is _T.INFORMATION:
+        return FLOOR_CHANGE_INDEX if ins.floor is not None else SILENCE_INDEX
+    if t is _T.APPROACHING:
+        return index_of("approaching_right" if ins.direction is _R else "approaching_left")
+    if ins.is_turn:
+        default = {_T.TURN: 90.0, _T.DIAGONAL_TURN: 45.0, _T.SLIGHT_TURN: 30.0}[t]
+        a = abs(ins.amount) if ins.amount is not None else default
+        if a > 150.0:
+            return U_TURN_INDEX
+        if ins.direction not in (_L, _R):
+            return SILENCE_INDEX  # a walker cannot follow a turn without a side
+        best = min(
+            (
+                (abs(a - amount), ty is not t, i)
+                for (ty, d, amount), i in _TURN_ENTRIES.items()
+                if d is ins.direction and amount is not None and amount <= 150.0
+            ),
+        )
+        return best[2]
+    return SILENCE_INDEX
+
+
+def next_floor(route: Route, floor: int, s_m: float, *, behind_m: float = 5.0) -> int:
+    """The floor ``route`` goes to next from ``floor`` at progress ``s_m`` [m]: that of the
+    first floor change leaving ``floor`` at most ``behind_m`` behind the progress, else of
+    the last one leaving it, else the goal's floor."""
+    leaving = [fc for fc in route.floor_changes if fc.from_floor == floor]
+    if not leaving:
+        return int(route.goal.floor)
+    ahead = [fc for fc in leaving if fc.at_m >= s_m - behind_m]
+    return int((ahead[0] if ahead else leaving[-1]).to_floor)
+
+
+def realize(
+    ins: Instruction, *, to_leg_end_m: float | None = None, floor: int | None = None
+) -> Instruction:
+    """A vocabulary instruction as it is spoken: forward with the distance left to the
+    leg's end (``to_leg_end_m``, at least 1 m; the fixed ``FORWARD_AMOUNT_M`` when None),
+    the floor change with ``floor`` (the next floor, :func:`next_floor`); others as they are.
+    """
+    if ins.type is _T.FORWARD:
+        amount = FORWARD_AMOUNT_M if to_leg_end_m is None else max(float(to_leg_end_m), 1.0)
+        return replace(ins, amount=amount)
+    if ins.type is _T.INFORMATION and ins.floor is None and floor is not None:
+        return replace(ins, floor=int(floor))
+    return ins
