@@ -16,8 +16,8 @@ demo: $(STAMP)
 	$(BIN)/pingnav demo --out out/demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff format --check src tests benchmarks scripts
 
 types: $(STAMP)
 	$(BIN)/mypy src/pingnav
@@ -34,6 +34,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_localizer.py --out benchmarks/out
 	$(BIN)/python benchmarks/bench_guided_walk.py --out benchmarks/out
 	$(BIN)/python benchmarks/bench_cohort.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_dynamics.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_personalization.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_mpc.py --out benchmarks/out
 
 clean:
 	rm -rf $(VENV) out benchmarks/out .pytest_cache .mypy_cache .ruff_cache

@@ -592,6 +592,91 @@ def experiment_adaptation(
     click.echo(f"outputs in {out}")
 
 
+@experiment.command("navigation")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Folder for metrics.json, report.md, navigation.png, example_trials.png.",
+)
+@click.option("--trials", type=int, default=100, show_default=True, help="Walkers.")
+@click.option(
+    "--policies",
+    default=None,
+    help="Comma-separated policies (default: navcog,mpc_agnostic,ping).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of the trials.")
+@click.option(
+    "--workers", type=int, default=2, show_default=True, help="Trials run in this many processes."
+)
+@click.option(
+    "--updates",
+    type=int,
+    default=1500,
+    show_default=True,
+    help="SGD updates of the person-agnostic model and of each expert.",
+)
+@click.option(
+    "--candidates", type=int, default=128, show_default=True, help="MPC candidates per decision."
+)
+@click.option(
+    "--horizon", type=int, default=40, show_default=True, help="MPC horizon [0.5 s steps]."
+)
+def experiment_navigation(
+    out: Path,
+    trials: int,
+    policies: str | None,
+    seed: int,
+    workers: int,
+    updates: int,
+    candidates: int,
+    horizon: int,
+) -> None:
+    """Navigation on the embedded building: walkers of the wide population guided by
+    NavCog's rules, by MPC over a person-agnostic model, and by PING (weighted experts
+    pretrained on the cohort, adapted online), the same walkers and seeds for each.
+
+    metrics.json holds policies[name] (reward_mean, on_path_fraction,
+    large_deviations_mean, arrival_rate, arrival_time_s_mean, n_instructions_mean) and
+    comparisons (paired differences with 95% intervals).
+    """
+    import dataclasses
+
+    from tqdm import tqdm
+
+    from pingnav.experiments.navigation import NavigationConfig, run_navigation
+    from pingnav.planning.mpc import MPCConfig
+
+    if min(trials, workers, updates) < 1:
+        raise click.BadParameter("trials, workers and updates must be at least 1")
+    try:
+        mpc = MPCConfig(horizon_steps=horizon, n_candidates=candidates)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--horizon/--candidates") from None
+    cfg = NavigationConfig(
+        trials=trials, seed=seed, workers=workers, model_updates=updates, mpc=mpc
+    )
+    if policies is not None:
+        cfg = dataclasses.replace(
+            cfg, policies=tuple(x.strip() for x in policies.split(",") if x.strip())
+        )
+    bars: dict[str, Any] = {}
+
+    def tick(stage: str, done: int, total: int) -> None:
+        bar = bars.get(stage)
+        if bar is None:
+            bar = bars[stage] = tqdm(total=total, desc=stage, disable=None)
+        bar.update(done - bar.n)
+
+    try:
+        run_navigation(cfg, out, progress=tick)
+    finally:
+        for bar in bars.values():
+            bar.close()
+    click.echo((out / "report.md").read_text(encoding="utf-8"))
+    click.echo(f"outputs in {out}")
+
+
 # ---------------------------------------------------------------------------- walkers
 def _default_data(*parts: str) -> Path:
     import os

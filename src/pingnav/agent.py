@@ -1,0 +1,317 @@
+"""The PING agent (paper Algorithm 1): localize, plan, instruct, learn the user, repeat.
+
+:class:`PINGAgent` is a :class:`~pingnav.planning.base.Policy`: it sees only the phone's
+observations (the localizer's estimate, whether speech is playing). At every localizer
+update (``dt_s`` = 0.5 s):
+
+1. the estimate is logged with the instruction given at it (the user's transitions);
+2. the next waypoint of the route is found (the reward's waypoint bookkeeping, on the
+   estimate);
+3. the dynamics model is warmed up on the last ``history_steps`` estimates and the MPC
+   planner (:mod:`pingnav.planning.mpc`) chooses the instruction, scoring candidate
+   sequences with the paper's reward (:mod:`pingnav.mdp.reward`); NavCog's instruction of
+   the moment is the default candidate;
+4. every ``update_every_s`` of walking (30 s) the personalized model (a
+   :class:`~pingnav.personalization.schemes.Scheme`, Experts by default) is updated with
+   the transitions logged since the last update (``mode="ping"``).
+
+NavCog's rules (:class:`~pingnav.planning.navcog.NavCogPolicy`) run alongside. They keep
+the route (re-planning it with A* when the walker is off path), drive the first
+``warmup_s`` (30 s, while the first data arrive, as in the paper), elevator rides and
+floor changes (the dynamics models do not predict floors), and the arrival announcement.
+
+Modes: ``navcog`` (NavCog's rules alone), ``mpc`` (MPC over a fixed model: no updates),
+``ping`` (MPC over the personalized model, updated online). The same class runs all
+three, for ablations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pingnav.building.model import FloorPlan
+from pingnav.building.route import Route
+from pingnav.dynamics.base import DynamicsModel
+from pingnav.dynamics.rollout import History, warm_start
+from pingnav.dynamics.spec import SurroundingsEncoder
+from pingnav.dynamics.transitions import make_segment
+from pingnav.mdp.actions import ENCODING_SIZE, Instruction
+from pingnav.mdp.reward import RewardConfig, RouteReward
+from pingnav.mdp.vocabulary import (
+    FLOOR_CHANGE_INDEX,
+    PLANNER_VOCABULARY,
+    encode_vocabulary,
+    nearest_index,
+    next_floor,
+    realize,
+)
+from pingnav.planning.base import Observation
+from pingnav.planning.mpc import MPCConfig, MPCPlanner
+from pingnav.planning.navcog import NavCogPolicy
+
+MODES = ("navcog", "mpc", "ping")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """How the PING agent runs."""
+
+    mode: str = "ping"
+    """``navcog``, ``mpc`` (fixed model) or ``ping`` (personalized model, updated)."""
+    dt_s: float = 0.5
+    """Decision and logging period [s] (the localizer's and the model's step)."""
+    warmup_s: float = 30.0
+    """NavCog's rules guide this long first, while the first data arrive [s]."""
+    update_every_s: float = 30.0
+    """Walking time between model updates [s] (the paper: 30 s)."""
+    history_steps: int = 20
+    """Steps of estimates the model is warmed up on before each decision."""
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    """The planner."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """The reward the planner maximizes."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, not {self.mode!r}")
+
+
+class PINGAgent:
+    """The PING agent (see the module docstring)."""
+
+    def __init__(
+        self,
+        model: DynamicsModel | None,
+        config: AgentConfig,
+        rng: np.random.Generator,
+        *,
+        navcog: NavCogPolicy | None = None,
+    ) -> None:
+        if config.mode != "navcog" and model is None:
+            raise ValueError(f"mode {config.mode!r} needs a dynamics model")
+        if config.mode == "ping" and not hasattr(model, "update"):
+            raise ValueError("mode 'ping' needs a personalization scheme (with update())")
+        self.model = model
+        self.config = config
+        self.rng = rng
+        self.navcog = navcog or NavCogPolicy()
+        self.name = {"navcog": "navcog", "mpc": "mpc", "ping": "ping"}[config.mode]
+        self.vocab = encode_vocabulary()
+        self.decisions: list[dict[str, Any]] = []
+        self.updates: list[dict[str, Any]] = []
+        self._plan: FloorPlan | None = None
+
+    # ------------------------------------------------------------------ Policy
+    @property
+    def done(self) -> bool:
+        return bool(self.navcog.done)
+
+    @property
+    def route(self) -> Route:
+        return self.navcog.route
+
+    def reset(self, route: Route, plan: FloorPlan) -> None:
+        self._plan = plan
+        self.navcog.reset(route, plan)
+        self._route_seen: Route = route
+        self._reward = RouteReward(route, plan, self.config.reward)
+        self._next_wp = 0
+        self._enc = (
+            SurroundingsEncoder(plan, self.model.spec)
+            if self.model is not None and self.model.spec.n_features
+            else None
+        )
+        self._t_next = 0.0
+        self._poses: deque[tuple[float, float, float, int]] = deque(maxlen=4096)
+        self._acts: deque[int] = deque(maxlen=4096)
+        self._since_update: list[tuple[tuple[float, float, float, int], int]] = []
+        self._t_walk = 0.0
+        self._planner: MPCPlanner | None = None
+        self._pending: Instruction | None = None
+        if self.model is not None and self.config.mode != "navcog":
+            dur = np.array(
+                [math.ceil(i.duration_s() / self.config.dt_s) for i in PLANNER_VOCABULARY]
+            )
+            self._planner = MPCPlanner(
+                self.model,
+                self.vocab,
+                dur,
+                self._reward_fn,
+                self._enc,
+                self.config.mpc,
+                self.rng,
+                random_actions=np.array(
+                    [i for i in range(1, len(PLANNER_VOCABULARY)) if i != FLOOR_CHANGE_INDEX]
+                ),
+            )
+        self.decisions.clear()
+        self.updates.clear()
+
+    def act(self, obs: Observation) -> list[Instruction]:
+        """Instructions to start now (called at every simulation tick)."""
+        rules = self.navcog.act(obs)
+        if self.navcog.route is not self._route_seen:  # NavCog re-planned the route (A*)
+            self._route_seen = self.navcog.route
+            self._reward = RouteReward(self._route_seen, self._plan, self.config.reward)
+            self._next_wp = 0
+            if self._planner is not None:
+                self._planner.reset()
+        e = obs.estimate
+        tick = obs.t_s + 1e-9 >= self._t_next
+        if tick:
+            self._t_next = obs.t_s + self.config.dt_s - 1e-6
+            _, self._next_wp = self._reward.step(e.x, e.y, e.heading_rad, e.floor, self._next_wp)
+        rules_drive = (
+            self.config.mode == "navcog" or obs.t_s < self.config.warmup_s or not self._mpc_leg(e)
+        )
+        if rules_drive:
+            if tick:
+                self._log((e.x, e.y, e.heading_rad, e.floor), rules)
+            return rules
+        spoken = [i for i in rules if not i.is_vibration]
+        if spoken:  # NavCog's latest utterance waits for the next decision as its default
+            self._pending = spoken[0]
+        if not tick:  # between decisions NavCog's vibrations (heading feedback) still play
+            return [i for i in rules if i.is_vibration]
+        pending, self._pending = self._pending, None
+        decision = self._decide(obs, [pending] if pending is not None else [])
+        if (
+            decision is not None
+            and pending is not None
+            and nearest_index(pending) == (nearest_index(decision))
+        ):
+            decision = pending  # NavCog's own words (its distances, its landmarks)
+        vib = [i for i in rules if i.is_vibration]
+        out = [] if decision is None else [decision]
+        self._log((e.x, e.y, e.heading_rad, e.floor), out)
+        return vib + out
+
+    # ------------------------------------------------------------------ internals
+    def _mpc_leg(self, e: Any) -> bool:
+        """MPC plans while the walker walks on the route's floor towards a waypoint on it."""
+        wps = self._reward.route.waypoints
+        if self._next_wp >= len(wps):
+            return False
+        wp = wps[self._next_wp]
+        if wp.floor != e.floor:
+            return False
+        s = self.navcog.tracker.s_m
+        return not any(abs(fc.at_m - s) < 5.0 for fc in self._reward.route.floor_changes)
+
+    def _log(self, pose: tuple[float, float, float, int], out: list[Instruction]) -> int:
+        """Log the estimate and the instruction given at it; update the model when due."""
+        spoken = [i for i in out if not i.is_vibration]
+        idx = nearest_index(spoken[0]) if spoken else 0
+        self._poses.append(pose)
+        self._acts.append(idx)
+        self._since_update.append((pose, idx))
+        self._t_walk += self.config.dt_s
+        if self.config.mode == "ping" and len(self._since_update) * self.config.dt_s >= (
+            self.config.update_every_s
+        ):
+            self._update_model()
+        return idx
+
+    def _update_model(self) -> None:
+        assert self.model is not None
+        logged = self._since_update
+        self._since_update = logged[-1:]  # the last pose starts the next batch
+        runs = _same_floor_runs(logged)
+        segs = []
+        for run in runs:
+            if len(run) < 3:
+                continue
+            p = np.array([q[0][:3] for q in run])
+            acts = self.vocab[np.array([q[1] for q in run])]
+            segs.append(make_segment(p, acts, run[0][0][3], self.model.spec, self._enc))
+        if not segs:
+            return
+        from pingnav.personalization.schemes import segment_batch
+
+        rep = self.model.update(segment_batch(segs))  # type: ignore[attr-defined]
+        self.updates.append(
+            {
+                "t_walk_s": self._t_walk,
+                "accepted": rep.accepted,
+                "loss_before": rep.loss_before,
+                "loss_after": rep.loss_after,
+                "reason": rep.reason,
+                "ms": rep.seconds * 1000.0,
+            }
+        )
+
+    def _decide(self, obs: Observation, rules: list[Instruction]) -> Instruction | None:
+        assert self.model is not None and self._planner is not None
+        h = self.config.history_steps
+        e = obs.estimate
+        hist = [p for p in list(self._poses)[-h:] if p[3] == e.floor]
+        acts = list(self._acts)[-len(hist) :] if hist else []
+        poses = [*hist, (e.x, e.y, e.heading_rad, e.floor)]
+        if len(poses) < 2:
+            return _first_spoken(rules)
+        p = np.array([q[:3] for q in poses], dtype=float)[None]
+        a = (
+            self.vocab[np.array(acts, dtype=np.int64)][None]
+            if acts
+            else np.zeros((1, 0, ENCODING_SIZE))
+        )
+        if a.shape[1] != p.shape[1] - 1:
+            a = np.zeros((1, p.shape[1] - 1, ENCODING_SIZE), dtype=np.float32)
+            a[..., 0] = 1.0
+        cur = warm_start(
+            self.model,
+            History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None),
+            self._enc,
+        )
+        busy = (
+            math.ceil(max(0.0, obs.speech_ends_s - obs.t_s) / self.config.dt_s)
+            if obs.speaking
+            else 0
+        )
+        spoken = _first_spoken(rules)
+        default = np.array([nearest_index(spoken)])
+        d = self._planner.decide(cur, busy_steps=busy, default=default)
+        self.decisions.append(
+            {"t_s": obs.t_s, "action": d.action, "return": d.best_return, **d.seconds}
+        )
+        if d.action == 0:
+            return None
+        tracker = self.navcog.tracker
+        s_m = tracker.s_m
+        leg_end = None
+        if 0 <= tracker.leg < len(tracker.legs):
+            leg_end = max(tracker.legs[tracker.leg].end_m - s_m, 1.0)
+        return realize(
+            PLANNER_VOCABULARY[d.action],
+            to_leg_end_m=leg_end,
+            floor=next_floor(self._reward.route, e.floor, s_m),
+        )
+
+    def _reward_fn(
+        self, x: np.ndarray, y: np.ndarray, h: np.ndarray, floor: np.ndarray
+    ) -> np.ndarray:
+        r, _ = self._reward.rollout_rewards(
+            x, y, h, floor, np.full(len(x), self._next_wp, dtype=np.int64)
+        )
+        return r
+
+
+def _first_spoken(out: list[Instruction]) -> Instruction | None:
+    return next((i for i in out if not i.is_vibration), None)
+
+
+def _same_floor_runs(
+    logged: list[tuple[tuple[float, float, float, int], int]],
+) -> list[list[tuple[tuple[float, float, float, int], int]]]:
+    runs: list[list[tuple[tuple[float, float, float, int], int]]] = []
+    for q in logged:
+        if runs and runs[-1][-1][0][3] == q[0][3]:
+            runs[-1].append(q)
+        else:
+            runs.append([q])
+    return runs

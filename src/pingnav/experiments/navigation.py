@@ -1,0 +1,473 @@
+"""The navigation evaluation (paper Sec. 5.3): NavCog's rules against MPC and PING.
+
+``trials`` walkers are drawn from the wide population (reaction time, turn slow-down,
+veering and over-rotation spread twice as wide as the study's), each on one of the
+embedded building's routes (in turn), and guided by every policy with the same walker,
+sensor and localizer seeds:
+
+- ``navcog``: NavCog3's rules;
+- ``mpc_agnostic``: the PING agent's MPC over a person-agnostic LSTM on the reparameterized
+  state (2 x 100), trained on the whole cohort, never updated;
+- ``ping``: the PING agent with weighted experts (one person-specific expert per cohort
+  user, clustered to ``max_experts``), adapted online every 30 s.
+
+The models learn from the cohort's *estimated* poses, which are what the app logs and what
+the agent sees.
+
+Per trial (on the true poses, every 0.5 s): ``reward`` (the paper's reward,
+:mod:`pingnav.mdp.reward`, on the planned route), ``on_path_fraction`` (share of time
+within 1.5 m of the planned route), ``large_deviations`` (runs of at least 1 s outside
+the 1.5 m band), ``arrived``, ``arrival_time_s`` (when arrived), ``n_instructions``.
+
+``metrics.json``: ``policies[name]`` with ``reward_mean``, ``on_path_fraction``,
+``large_deviations_mean``, ``arrival_rate``, ``arrival_time_s_mean``,
+``n_instructions_mean`` (means over trials; arrival time over arrived trials);
+``comparisons[f"{a}_vs_{b}"][metric]`` = paired difference a - b: ``mean``, ``ci95``
+(t interval), ``p`` (Wilcoxon signed-rank), ``n``; ``trials`` (per trial and policy);
+``decision_ms`` (median MPC decision time per policy); ``config``, ``seconds``.
+Also ``report.md``, ``navigation.png`` (the paper's navigation-success figure: the
+metrics per policy with 95% intervals) and ``example_trials.png`` (trajectories on the
+floor plan with the instruction points).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pingnav.errors import PingnavError
+from pingnav.experiments.runner import FoldRunner, LocalRunner
+from pingnav.fsio import write_json_atomic, write_text_atomic, write_with
+from pingnav.planning.mpc import MPCConfig
+
+POLICIES = ("navcog", "mpc_agnostic", "ping")
+ROUTE_NAMES = ("route1", "route2", "route3")
+
+
+class NavigationError(PingnavError):
+    """The navigation evaluation cannot run as asked."""
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """Everything that decides the navigation evaluation's result."""
+
+    trials: int = 100
+    """Walkers (each guided by every policy)."""
+    policies: tuple[str, ...] = POLICIES
+    """Policies to compare."""
+    wide: bool = True
+    """Draw walkers from the wide population (else the study's)."""
+    max_time_s: float = 600.0
+    """A walk ends unarrived after this long [s]."""
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    """The planner of the MPC policies."""
+    cohort_seed: int = 0
+    """Seed of the cohort the models learn from."""
+    model_updates: int = 1500
+    """SGD updates of the person-agnostic model and of each expert."""
+    seed: int = 0
+    """Root seed of the trials."""
+    workers: int = 2
+    """Trials run in parallel processes."""
+
+    def __post_init__(self) -> None:
+        bad = [p for p in self.policies if p not in POLICIES]
+        if bad or not self.policies:
+            raise NavigationError(
+                f"unknown policies {', '.join(bad) or '(none)'}; known: {', '.join(POLICIES)}"
+            )
+        if self.trials < 1:
+            raise NavigationError("trials must be at least 1")
+
+
+@dataclass
+class TrialTask:
+    index: int
+    policy: str
+    config: NavigationConfig
+    models: dict[str, Any]
+
+
+def trial_seeds(root: int, index: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([root, index])
+
+
+def run_trial(task: TrialTask) -> dict[str, Any]:
+    """One walker guided by one policy (the walker's seeds do not depend on the policy)."""
+    from pingnav.agent import AgentConfig, PINGAgent
+    from pingnav.building.default import ROUTES, default_building
+    from pingnav.building.route import plan_route
+    from pingnav.mdp.state import Pose
+    from pingnav.planning.navcog import NavCogPolicy
+    from pingnav.sensing.particle_filter import Localizer
+    from pingnav.sensing.phone import PhoneSensors, SensorConfig
+    from pingnav.simulation import WalkConfig, run_guided_walk
+    from pingnav.walkers.profile import sample_profile
+    from pingnav.walkers.walker import Walker
+
+    cfg = task.config
+    plan = default_building()
+    route_name = ROUTE_NAMES[task.index % len(ROUTE_NAMES)]
+    route = plan_route(plan, *ROUTES[route_name])
+    s_profile, s_walker, s_sensors, s_loc, s_agent = trial_seeds(cfg.seed, task.index).spawn(5)
+    profile = sample_profile(np.random.default_rng(s_profile), wide=cfg.wide)
+    x, y, floor, heading = route.pose_at(0.0)
+    start = Pose(x, y, heading, floor)
+    walker = Walker(plan, profile, start, np.random.default_rng(s_walker))
+    sc = SensorConfig()
+    sensors = PhoneSensors(plan, sc, np.random.default_rng(s_sensors))
+    loc = Localizer(plan, sc, np.random.default_rng(s_loc), start=start)
+    agent: Any
+    if task.policy == "navcog":
+        agent = NavCogPolicy()
+    elif task.policy == "mpc_agnostic":
+        agent = PINGAgent(
+            task.models["agnostic"],
+            AgentConfig(mode="mpc", mpc=cfg.mpc),
+            np.random.default_rng(s_agent),
+        )
+    else:
+        agent = PINGAgent(
+            _fresh_experts(task.models),
+            AgentConfig(mode="ping", mpc=cfg.mpc),
+            np.random.default_rng(s_agent),
+        )
+    t0 = time.perf_counter()
+    log = run_guided_walk(
+        plan, route, walker, agent, sensors, loc, WalkConfig(max_time_s=cfg.max_time_s)
+    )
+    wall = time.perf_counter() - t0
+    m = trial_metrics(log, plan)
+    dec = [d["total"] for d in getattr(agent, "decisions", [])]
+    ups = getattr(agent, "updates", [])
+    return {
+        "trial": task.index,
+        "policy": task.policy,
+        "route": route_name,
+        **m,
+        "decision_ms_median": float(np.median(dec) * 1000.0) if dec else None,
+        "n_decisions": len(dec),
+        "n_updates": len(ups),
+        "rejected_updates": sum(not u["accepted"] for u in ups),
+        "wall_s": round(wall, 2),
+        "_log": _compact_log(log),
+    }
+
+
+def _fresh_experts(models: dict[str, Any]) -> Any:
+    from pingnav.personalization.schemes import SchemeConfig, make_scheme
+
+    sc = make_scheme("experts", models["spec"], SchemeConfig())
+    sc.in_mean, sc.in_std, sc.out_mean, sc.out_std = models["units"]
+    sc.set_experts(models["experts"], models["expert_names"])  # type: ignore[attr-defined]
+    return sc
+
+
+def trial_metrics(log: Any, plan: Any) -> dict[str, Any]:
+    """The documented per-trial metrics of a :class:`~pingnav.simulation.WalkLog`."""
+    from pingnav.mdp.reward import RouteReward
+    from pingnav.simulation import route_deviation
+
+    step = max(1, round(0.5 / float(log.t_s[1] - log.t_s[0]))) if len(log.t_s) > 1 else 1
+    true = log.true[::step]
+    rr = RouteReward(log.route, plan)
+    total, k = 0.0, 0
+    for x, y, h, f in true:
+        r, k = rr.step(float(x), float(y), float(h), int(f), k)
+        total += r
+    dev = route_deviation(log.route, true)
+    off = dev > 1.5
+    runs, n = 0, 0
+    for o in [*off.tolist(), False]:
+        if o:
+            n += 1
+        else:
+            if n * 0.5 >= 1.0:
+                runs += 1
+            n = 0
+    return {
+        "reward": float(total),
+        "on_path_fraction": float(np.mean(~off)),
+        "large_deviations": runs,
+        "arrived": bool(log.arrived),
+        "arrival_time_s": float(log.t_s[-1]) if log.arrived else None,
+        "n_instructions": len(log.events),
+    }
+
+
+def _compact_log(log: Any) -> dict[str, Any]:
+    step = 5
+    return {
+        "true": np.round(log.true[::step], 2).tolist(),
+        "events": [[round(e.onset_s, 1), e.instruction.type.value] for e in log.events],
+        "t_s": np.round(log.t_s[::step], 1).tolist(),
+    }
+
+
+# ---------------------------------------------------------------------------- models
+def train_models(
+    cfg: NavigationConfig, progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    """The person-agnostic model and the experts, from the cohort's estimated poses."""
+    from pingnav.building.default import default_building
+    from pingnav.data.cohort import CohortConfig, generate_cohort
+    from pingnav.dynamics.base import make_model
+    from pingnav.dynamics.spec import FeatureSpec
+    from pingnav.dynamics.transitions import build_transitions
+    from pingnav.personalization.schemes import SchemeConfig, make_scheme, train_experts
+
+    out: dict[str, Any] = {}
+    needs = set(cfg.policies) - {"navcog"}
+    if not needs:
+        return out
+    if progress:
+        progress("cohort")
+    ds, _ = generate_cohort(CohortConfig(seed=cfg.cohort_seed))
+    plan = default_building()
+    spec = FeatureSpec()
+    ts = build_transitions(ds, spec, plan, pose="est")
+    out["spec"] = spec
+    if "mpc_agnostic" in needs:
+        if progress:
+            progress("person-agnostic model")
+        m = make_model(
+            "lstm_reparam", spec, layers=2, hidden=100, n_updates=cfg.model_updates, seed=cfg.seed
+        )
+        m.fit(ts)
+        out["agnostic"] = m
+    if "ping" in needs:
+        if progress:
+            progress("experts")
+        sc_cfg = replace(SchemeConfig(), expert_updates=cfg.model_updates, seed=cfg.seed)
+        experts, names = train_experts(ts, sc_cfg)
+        units = make_scheme("experts", spec, sc_cfg)
+        units.set_units(ts)
+        out.update(
+            experts=experts,
+            expert_names=names,
+            units=(units.in_mean, units.in_std, units.out_mean, units.out_std),
+        )
+    return out
+
+
+# ---------------------------------------------------------------------------- experiment
+def run_navigation(
+    cfg: NavigationConfig,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    models = train_models(cfg, None if progress is None else (lambda s: progress(s, 0, 1)))
+    tasks = [TrialTask(i, p, cfg, models) for i in range(cfg.trials) for p in cfg.policies]
+    runner = runner or LocalRunner(cfg.workers)
+    results = runner.map(
+        run_trial,
+        tasks,
+        progress=None if progress is None else (lambda d, n: progress("trials", d, n)),
+    )
+    m = _metrics(results, cfg)
+    m["seconds"] = round(time.perf_counter() - t0, 2)
+    write_outputs(m, results, cfg, Path(out_dir))
+    return m
+
+
+METRICS = ("reward", "on_path_fraction", "large_deviations", "n_instructions", "arrived")
+
+
+def _metrics(results: Sequence[dict[str, Any]], cfg: NavigationConfig) -> dict[str, Any]:
+    from scipy import stats
+
+    by: dict[str, list[dict[str, Any]]] = {p: [] for p in cfg.policies}
+    for r in results:
+        by[r["policy"]].append(r)
+    for p in by:
+        by[p].sort(key=lambda r: r["trial"])
+    out: dict[str, Any] = {"config": _jsonable(asdict(cfg)), "policies": {}, "comparisons": {}}
+    for p, rs in by.items():
+        arr = [r["arrival_time_s"] for r in rs if r["arrived"]]
+        dec = [r["decision_ms_median"] for r in rs if r["decision_ms_median"] is not None]
+        out["policies"][p] = {
+            "reward_mean": float(np.mean([r["reward"] for r in rs])),
+            "on_path_fraction": float(np.mean([r["on_path_fraction"] for r in rs])),
+            "large_deviations_mean": float(np.mean([r["large_deviations"] for r in rs])),
+            "arrival_rate": float(np.mean([r["arrived"] for r in rs])),
+            "arrival_time_s_mean": float(np.mean(arr)) if arr else None,
+            "n_instructions_mean": float(np.mean([r["n_instructions"] for r in rs])),
+            "n_trials": len(rs),
+            "decision_ms_median": float(np.median(dec)) if dec else None,
+        }
+    pairs = [
+        (a, b)
+        for a in cfg.policies
+        for b in cfg.policies
+        if a != b and POLICIES.index(a) > POLICIES.index(b)
+    ]
+    for a, b in pairs:
+        comp = {}
+        for metric in METRICS:
+            d = np.array(
+                [float(ra[metric]) - float(rb[metric]) for ra, rb in zip(by[a], by[b], strict=True)]
+            )
+            row: dict[str, Any] = {"mean": float(d.mean()), "n": len(d)}
+            if len(d) > 1 and d.std(ddof=1) > 0:
+                half = stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d))
+                row["ci95"] = [float(d.mean() - half), float(d.mean() + half)]
+                try:
+                    row["p"] = float(stats.wilcoxon(d).pvalue) if np.any(d != 0) else None
+                except ValueError:
+                    row["p"] = None
+            else:
+                row["ci95"] = [float(d.mean()), float(d.mean())]
+                row["p"] = None
+            comp[metric] = row
+        out["comparisons"][f"{a}_vs_{b}"] = comp
+    if "navcog" in by and "ping" in by:
+        nv = out["policies"]["navcog"]["large_deviations_mean"]
+        pg = out["policies"]["ping"]["large_deviations_mean"]
+        out["large_deviation_change_ping_vs_navcog"] = None if nv == 0 else (pg - nv) / nv
+        out["paper_large_deviation_change"] = -0.49
+    out["trials"] = [{k: v for k, v in r.items() if k != "_log"} for r in results]
+    return out
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {k: _jsonable(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, np.generic):
+        return o.item()
+    return o
+
+
+def write_outputs(
+    m: dict[str, Any], results: Sequence[dict[str, Any]], cfg: NavigationConfig, out: Path
+) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "config.json", _jsonable(asdict(cfg)))
+    write_with(out / "navigation.png", lambda p: _figure(m, p))
+    write_with(out / "example_trials.png", lambda p: _examples(results, p))
+    write_text_atomic(out / "report.md", _report(m))
+    write_json_atomic(out / "metrics.json", _jsonable(m))
+
+
+def _report(m: dict[str, Any]) -> str:
+    lines = ["# Navigation evaluation", ""]
+    lines += [
+        "| policy | reward | on path | large deviations | arrival rate | arrival time [s] "
+        "| instructions | decision [ms] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for p, r in m["policies"].items():
+        at = r["arrival_time_s_mean"]
+        dm = r["decision_ms_median"]
+        lines.append(
+            f"| {p} | {r['reward_mean']:.1f} | {r['on_path_fraction']:.3f} | "
+            f"{r['large_deviations_mean']:.2f} | {r['arrival_rate']:.2f} | "
+            f"{'-' if at is None else f'{at:.0f}'} | {r['n_instructions_mean']:.1f} | "
+            f"{'-' if dm is None else f'{dm:.0f}'} |"
+        )
+    lines += ["", "Paired differences (95% CI, Wilcoxon p):", ""]
+    for name, comp in m["comparisons"].items():
+        parts = []
+        for metric, row in comp.items():
+            ci = row["ci95"]
+            p = row.get("p")
+            parts.append(
+                f"{metric} {row['mean']:+.3f} [{ci[0]:+.3f}, {ci[1]:+.3f}]"
+                + ("" if p is None else f" p={p:.3g}")
+            )
+        lines.append(f"- {name}: " + "; ".join(parts))
+    if "large_deviation_change_ping_vs_navcog" in m:
+        ch = m["large_deviation_change_ping_vs_navcog"]
+        lines += [
+            "",
+            f"Large deviations, PING vs NavCog: {'-' if ch is None else f'{100 * ch:+.0f}%'} "
+            "(paper: -49%).",
+        ]
+    lines += ["", f"Took {m.get('seconds', 0)} s.", ""]
+    return "\n".join(lines)
+
+
+def _figure(m: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    trials = m["trials"]
+    pols = list(m["policies"])
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.5))
+    for ax, metric, title in zip(
+        axes,
+        ("on_path_fraction", "large_deviations", "reward", "n_instructions"),
+        (
+            "time within 1.5 m of the path",
+            "large deviations per walk",
+            "cumulative reward",
+            "instructions per walk",
+        ),
+        strict=True,
+    ):
+        means, errs = [], []
+        for p in pols:
+            v = np.array([float(t[metric]) for t in trials if t["policy"] == p])
+            means.append(v.mean())
+            errs.append(1.96 * v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0)
+        ax.bar(pols, means, yerr=errs, capsize=4, color=["#888", "#4a90d9", "#d9534f"][: len(pols)])
+        ax.set_title(title, fontsize=10)
+        ax.tick_params(axis="x", labelsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _examples(results: Sequence[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pingnav.building.default import default_building
+
+    plan = default_building()
+    first = min(r["trial"] for r in results)
+    rs = [r for r in results if r["trial"] == first]
+    true0 = np.array(rs[0]["_log"]["true"])
+    level = int(
+        np.bincount((true0[:, 3] - true0[:, 3].min()).astype(int)).argmax() + true0[:, 3].min()
+    )
+    fig, ax = plt.subplots(figsize=(8, 6))
+    fl = plan.floors[level]
+    for poly in getattr(fl.free_space, "geoms", [fl.free_space]):
+        xs, ys = poly.exterior.xy
+        ax.fill(xs, ys, color="#eee", zorder=0)
+    colors = {"navcog": "#555", "mpc_agnostic": "#4a90d9", "ping": "#d9534f"}
+    for r in rs:
+        tr = np.array(r["_log"]["true"])
+        on = tr[:, 3] == level
+        ax.plot(tr[on, 0], tr[on, 1], color=colors.get(r["policy"], "k"), lw=1.2, label=r["policy"])
+        ts = np.array(r["_log"]["t_s"])
+        for onset, _typ in r["_log"]["events"]:
+            i = int(np.searchsorted(ts, onset))
+            if i < len(tr) and on[min(i, len(on) - 1)]:
+                ax.plot(tr[i, 0], tr[i, 1], "o", ms=2.5, color=colors.get(r["policy"], "k"))
+    ax.set_aspect("equal")
+    ax.legend(fontsize=8)
+    ax.set_title(
+        f"trial {first} ({rs[0]['route']}), floor {level}: trajectories and instruction points"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

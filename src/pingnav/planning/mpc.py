@@ -1,0 +1,210 @@
+"""Instruction planning by model-predictive control (paper Sec. 3.3, Eq. 6).
+
+Random shooting with time shifting: each decision scores ``n_candidates`` instruction
+sequences of ``horizon_steps`` (40 x 0.5 s = 20 s by default):
+
+1. the sequence the current default policy would produce (given by the caller, e.g.
+   NavCog's instruction now and silence after it);
+2. the previous decision's best sequence shifted by one step (silence appended);
+3. random sequences: at every step where no speech is playing, an instruction is drawn
+   with probability ``p_instruction`` (uniformly from ``random_actions``: by default the
+   vocabulary without silence),
+   and the steps its utterance lasts stay silent.
+
+Every candidate obeys the speech constraint (no instruction while one plays, including the
+one playing now). All candidates are rolled out in one batch through the dynamics model
+from the same warm state (:func:`pingnav.dynamics.rollout.rollout_from`: poses by
+``integrate``, surroundings recomputed along each rollout), the rewards of the predicted
+poses are summed (``gamma = 1`` by default), and the first instruction of the best
+sequence is returned, unless it beats the default policy's sequence by less than
+``default_margin``. The planner knows nothing of buildings: the reward and the
+surroundings come in as functions.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pingnav.dynamics.base import DynamicsModel, repeat_state
+from pingnav.dynamics.rollout import Cursor, FeaturesFn, rollout_from
+
+RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""``(x, y, heading_rad, floor)`` of ``C x L`` predicted poses (floor per candidate) ->
+``C x L`` rewards."""
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Random-shooting MPC."""
+
+    horizon_steps: int = 40
+    """Planning horizon L [steps] (40 x 0.5 s = 20 s)."""
+    n_candidates: int = 128
+    """Instruction sequences scored per decision."""
+    p_instruction: float = 0.08
+    """Per free step, the chance that a random candidate starts an instruction."""
+    gamma: float = 1.0
+    """Discount of future rewards (the paper: 1)."""
+    default_margin: float = 2.0
+    """The default policy's sequence is kept unless another candidate's predicted return
+    beats it by this much (reward units: 1 = one step of -1). A model's small errors then
+    cannot talk the planner into instructions the walker does not need."""
+
+    def __post_init__(self) -> None:
+        if self.horizon_steps < 1 or self.n_candidates < 3:
+            raise ValueError("horizon_steps must be >= 1 and n_candidates >= 3")
+        if not 0.0 <= self.p_instruction <= 1.0 or not 0.0 < self.gamma <= 1.0:
+            raise ValueError("p_instruction must be in [0, 1] and gamma in (0, 1]")
+
+
+@dataclass
+class Decision:
+    """One MPC decision and what it cost."""
+
+    action: int
+    """Index into the vocabulary of the instruction to give now (0 = silence)."""
+    best_return: float
+    sequence: np.ndarray
+    returns: np.ndarray
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+class MPCPlanner:
+    """Plans over a vocabulary of instructions (``vocab``: V x 27 encodings, row 0 silence;
+    ``durations_steps``: V, how many steps each utterance occupies the speaker)."""
+
+    def __init__(
+        self,
+        model: DynamicsModel,
+        vocab: np.ndarray,
+        durations_steps: np.ndarray,
+        reward_fn: RewardFn,
+        features_fn: FeaturesFn | None,
+        config: MPCConfig,
+        rng: np.random.Generator,
+        *,
+        random_actions: np.ndarray | None = None,
+    ) -> None:
+        if vocab.ndim != 2 or len(vocab) != len(durations_steps) or len(vocab) < 2:
+            raise ValueError("vocab must be V x 27 with V durations, V >= 2")
+        self.model = model
+        self.vocab = np.asarray(vocab, dtype=np.float32)
+        self.dur = np.maximum(np.asarray(durations_steps, dtype=np.int64), 1)
+        self.dur[0] = 0
+        self.reward_fn = reward_fn
+        self.features_fn = features_fn
+        self.config = config
+        self.rng = rng
+        self.previous: np.ndarray | None = None
+        self.discount = config.gamma ** np.arange(config.horizon_steps)
+        self.random_actions = (
+            np.arange(1, len(self.vocab))
+            if random_actions is None
+            else np.asarray(random_actions, dtype=np.int64)
+        )
+
+    def reset(self) -> None:
+        self.previous = None
+
+    # ------------------------------------------------------------------ candidates
+    def sanitize(self, seq: np.ndarray, busy_steps: int) -> np.ndarray:
+        """``seq`` with every instruction that would overlap speech replaced by silence."""
+        out = np.array(seq, dtype=np.int64)
+        free_at = int(busy_steps)
+        for j in range(len(out)):
+            if out[j] == 0:
+                continue
+            if j < free_at:
+                out[j] = 0
+            else:
+                free_at = j + int(self.dur[out[j]])
+        return out
+
+    def random_sequences(self, n: int, busy_steps: int) -> np.ndarray:
+        """``n x L`` random candidates obeying the speech constraint."""
+        cfg = self.config
+        length = cfg.horizon_steps
+        draws = self.rng.random((n, length)) < cfg.p_instruction
+        picks = self.random_actions[
+            self.rng.integers(0, len(self.random_actions), size=(n, length))
+        ]
+        seqs = np.where(draws, picks, 0)
+        seqs[:, : max(0, min(busy_steps, length))] = 0
+        # drop instructions that start while an earlier one still plays
+        for j in range(length):
+            col = seqs[:, j]
+            on = col > 0
+            if not on.any():
+                continue
+            ends = j + self.dur[col[on]]
+            rows = np.nonzero(on)[0]
+            for r, e in zip(rows.tolist(), ends.tolist(), strict=True):
+                seqs[r, j + 1 : min(e, length)] = 0
+        return seqs
+
+    def candidates(self, busy_steps: int, default: np.ndarray | None) -> np.ndarray:
+        """``C x L`` sequences: the default policy's first (silence when there is none),
+        then the shifted previous best, all silence, and random ones."""
+        cfg = self.config
+        length = cfg.horizon_steps
+        d = np.zeros(length, dtype=np.int64)
+        if default is not None:
+            d[: min(len(default), length)] = np.asarray(default)[:length]
+        rows = [self.sanitize(d, busy_steps)]
+        if self.previous is not None:
+            shifted = np.concatenate([self.previous[1:], [0]])
+            rows.append(self.sanitize(shifted, busy_steps))
+        rows.append(np.zeros(length, dtype=np.int64))  # silence throughout
+        n_rand = cfg.n_candidates - len(rows)
+        return np.concatenate([np.stack(rows), self.random_sequences(n_rand, busy_steps)])
+
+    # ------------------------------------------------------------------ decide
+    def decide(
+        self, cursor: Cursor, *, busy_steps: int = 0, default: np.ndarray | None = None
+    ) -> Decision:
+        """The instruction to give now from the walker's warm ``cursor`` (batch of 1).
+
+        ``busy_steps``: steps until the utterance playing now ends; ``default``: the
+        default policy's sequence (vocabulary indices).
+        """
+        t0 = time.perf_counter()
+        seqs = self.candidates(busy_steps, default)
+        c = len(seqs)
+        cur = Cursor(
+            repeat_state(cursor.state, c),
+            np.repeat(cursor.last_step, c, axis=0),
+            np.repeat(cursor.pose, c, axis=0),
+            np.repeat(cursor.beta, c, axis=0),
+            np.repeat(cursor.floor, c, axis=0),
+            np.repeat(cursor.features, c, axis=0),
+        )
+        t1 = time.perf_counter()
+        timer: dict[str, float] = {}
+        pred = rollout_from(self.model, cur, self.vocab[seqs], self.features_fn, timer=timer)
+        t2 = time.perf_counter()
+        p = pred.pose[:, 1:]
+        r = self.reward_fn(p[..., 0], p[..., 1], p[..., 2], cur.floor)
+        ret = (r * self.discount[None, : r.shape[1]]).sum(axis=1)
+        best = int(np.argmax(ret))
+        if ret[best] - ret[0] < self.config.default_margin:  # row 0: the default policy
+            best = 0
+        self.previous = seqs[best]
+        t3 = time.perf_counter()
+        return Decision(
+            action=int(seqs[best, 0]),
+            best_return=float(ret[best]),
+            sequence=seqs[best].copy(),
+            returns=ret,
+            seconds={
+                "candidates": t1 - t0,
+                "rollout": t2 - t1,
+                "rollout_features": timer.get("features", 0.0),
+                "rollout_model": timer.get("model", 0.0),
+                "reward": t3 - t2,
+                "total": t3 - t0,
+            },
+        )
