@@ -37,14 +37,16 @@ import numpy as np
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route
 from pingnav.dynamics.base import DynamicsModel
-from pingnav.dynamics.rollout import History, warm_start
+from pingnav.dynamics.rollout import History, rollout_from, warm_start
 from pingnav.dynamics.spec import SurroundingsEncoder
 from pingnav.dynamics.transitions import make_segment
 from pingnav.mdp.actions import ENCODING_SIZE, Instruction
 from pingnav.mdp.reward import RewardConfig, RouteReward
+from pingnav.mdp.state import Pose
 from pingnav.mdp.vocabulary import (
     FLOOR_CHANGE_INDEX,
     PLANNER_VOCABULARY,
+    SILENCE_INDEX,
     encode_vocabulary,
     nearest_index,
     next_floor,
@@ -174,10 +176,17 @@ class PINGAgent:
                 self._log((e.x, e.y, e.heading_rad, e.floor), rules)
             return rules
         spoken = [i for i in rules if not i.is_vibration]
-        if spoken:  # NavCog's latest utterance waits for the next decision as its default
-            self._pending = spoken[0]
-        if not tick:  # between decisions NavCog's vibrations (heading feedback) still play
-            return [i for i in rules if i.is_vibration]
+        vib = [i for i in rules if i.is_vibration]
+        # what the planner has no word for (the arrival, the re-route notice, landmarks)
+        # is NavCog's to say, as it says it; the speaker is then NavCog's this tick
+        own = [i for i in spoken if nearest_index(i) == SILENCE_INDEX]
+        words = [i for i in spoken if nearest_index(i) != SILENCE_INDEX]
+        if words:  # NavCog's latest utterance waits for the next decision as its default
+            self._pending = words[0]
+        if own or not tick:  # between decisions NavCog's vibrations still play
+            if tick:
+                self._log((e.x, e.y, e.heading_rad, e.floor), own)
+            return vib + own
         pending, self._pending = self._pending, None
         decision = self._decide(obs, [pending] if pending is not None else [])
         if (
@@ -186,7 +195,6 @@ class PINGAgent:
             and nearest_index(pending) == (nearest_index(decision))
         ):
             decision = pending  # NavCog's own words (its distances, its landmarks)
-        vib = [i for i in rules if i.is_vibration]
         out = [] if decision is None else [decision]
         self._log((e.x, e.y, e.heading_rad, e.floor), out)
         return vib + out
@@ -249,7 +257,11 @@ class PINGAgent:
         assert self.model is not None and self._planner is not None
         h = self.config.history_steps
         e = obs.estimate
-        hist = [p for p in list(self._poses)[-h:] if p[3] == e.floor]
+        recent = list(self._poses)[-h:]
+        k = len(recent)
+        while k > 0 and recent[k - 1][3] == e.floor:  # the unbroken run on this floor
+            k -= 1
+        hist = recent[k:]
         acts = list(self._acts)[-len(hist) :] if hist else []
         poses = [*hist, (e.x, e.y, e.heading_rad, e.floor)]
         if len(poses) < 2:
@@ -273,8 +285,7 @@ class PINGAgent:
             if obs.speaking
             else 0
         )
-        spoken = _first_spoken(rules)
-        default = np.array([nearest_index(spoken)])
+        default = self._navcog_sequence(obs, cur, rules)
         d = self._planner.decide(cur, busy_steps=busy, default=default)
         self.decisions.append(
             {"t_s": obs.t_s, "action": d.action, "return": d.best_return, **d.seconds}
@@ -291,6 +302,48 @@ class PINGAgent:
             to_leg_end_m=leg_end,
             floor=next_floor(self._reward.route, e.floor, s_m),
         )
+
+    def _navcog_sequence(self, obs: Observation, cur: Any, rules: list[Instruction]) -> np.ndarray:
+        """What NavCog's rules would say along the model's prediction of the walker under
+        them (the default policy's sequence, closed loop): a copy of the rule policy is fed
+        the predicted poses as estimates, every decision step."""
+        import copy
+
+        assert self.model is not None
+        n = self.config.mpc.horizon_steps
+        dt = self.config.dt_s
+        nav = self.navcog
+        memo: dict[int, Any] = {id(self._plan): self._plan}
+        for k in ("_graph", "_route", "_goal"):
+            v = getattr(nav, k, None)
+            if v is not None:
+                memo[id(v)] = v
+        twin = copy.deepcopy(nav, memo)
+        seq = np.zeros(n, dtype=np.int64)
+        first = _first_spoken(rules)
+        seq[0] = nearest_index(first)
+        speech_end = obs.speech_ends_s if obs.speaking else -math.inf
+        if first is not None:
+            speech_end = max(speech_end, obs.t_s) + first.duration_s()
+        c = cur
+        floor = np.array([obs.estimate.floor])
+        for j in range(1, n):
+            pred = rollout_from(self.model, c, self.vocab[seq[j - 1 : j]][None], None)
+            x, y, a = pred.pose[0, -1]
+            t = obs.t_s + j * dt
+            est = Pose(float(x), float(y), float(a), int(obs.estimate.floor))
+            said = twin.act(Observation(t, est, t < speech_end, speech_end))
+            sp = _first_spoken(said)
+            if sp is not None and t >= speech_end:
+                seq[j] = nearest_index(sp)
+                speech_end = t + sp.duration_s()
+            feats = (
+                self._enc(np.array([x]), np.array([y]), np.array([a]), floor)
+                if self._enc is not None
+                else np.zeros((1, 0), np.float32)
+            )
+            c = pred.cursor(floor, feats)
+        return seq
 
     def _reward_fn(
         self, x: np.ndarray, y: np.ndarray, h: np.ndarray, floor: np.ndarray

@@ -59,6 +59,17 @@ class Prediction:
     """``B x N x 3``: the predicted steps in the model's space."""
     state: State
     """The model's state after the last predicted step."""
+    beta: np.ndarray | None = None
+    """``(B,)`` the velocity direction carried into the last pose [rad] (reparam space;
+    None in the velocity space)."""
+
+    def cursor(self, floor: np.ndarray, features: np.ndarray) -> Cursor:
+        """Where to continue from: the last predicted pose, with ``features`` there."""
+        beta = self.beta
+        if beta is None:
+            d = self.pose[:, -1, :2] - self.pose[:, -2, :2]
+            beta = np.arctan2(d[:, 1], d[:, 0])
+        return Cursor(self.state, self.steps[:, -1], self.pose[:, -1].copy(), beta, floor, features)
 
 
 @dataclass
@@ -170,7 +181,7 @@ def rollout_from(
     if timer is not None:
         timer["features"] = timer.get("features", 0.0) + t_feat
         timer["model"] = timer.get("model", 0.0) + t_model
-    return Prediction(pose, steps, st)
+    return Prediction(pose, steps, st, beta if model.space == "reparam" else None)
 
 
 def rollout(

@@ -19,6 +19,7 @@ other inputs is refused (:meth:`FeatureSpec.require`).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -60,11 +61,11 @@ class FeatureSpec:
             raise ModelError(f"dt_s must be positive, not {self.dt_s}")
         object.__setattr__(self, "ring_edges_m", tuple(float(e) for e in self.ring_edges_m))
 
-    @property
+    @cached_property
     def bins(self) -> EgoBins:
         return EgoBins(n_sectors=self.n_sectors, ring_edges_m=self.ring_edges_m)
 
-    @property
+    @cached_property
     def n_features(self) -> int:
         """F, the length of ``o_k``."""
         nb = self.bins.n_bins
@@ -72,7 +73,7 @@ class FeatureSpec:
             self.surroundings
         ]
 
-    @property
+    @cached_property
     def input_size(self) -> int:
         """D = 3 + 27 + F, the length of one step's input vector."""
         return STEP_SIZE + ENCODING_SIZE + self.n_features
