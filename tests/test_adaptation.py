@@ -89,6 +89,13 @@ def test_quick_adaptation_end_to_end(small_cohort: Path, tmp_path: Path) -> None
         assert s in m["time_to_converge_min"]
     assert m["dataset"]["test_users"] == ["P1", "P2", "P3"]
     assert m["curves"]["experts"]["10"]["all"][-1]["minutes"] <= 3.0 + 1e-9
+    # a full 30 s batch is half a minute of data (the context step of a piece not counted)
+    assert m["per_user"]["P1"]["experts"]["10"]["all"][1]["minutes"] == pytest.approx(0.5)
+    # the curve at 0.5 min is the one after the first update, not the time-0 one
+    assert (
+        m["curves"]["scratch"]["10"]["all"][1]["epe_m"]
+        != (m["curves"]["scratch"]["10"]["all"][0]["epe_m"])
+    )
     # Experts against each baseline, per time point
     assert set(m["tests"]) == set(SCHEME_NAMES) - {"experts"}
     row = m["tests"]["scratch"]["turns"][1]

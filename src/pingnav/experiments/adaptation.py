@@ -240,7 +240,7 @@ def run_adapt_fold(task: AdaptTask) -> AdaptResult:
     minutes = [0.0]
     done = 0.0
     for b in batches:
-        done += sum(s.n_steps for s in b) * dt / 60.0
+        done += sum(s.n_steps - 1 for s in b) * dt / 60.0  # a piece's first step is context
         minutes.append(round(done, 4))
     res = AdaptResult(
         task.user,
