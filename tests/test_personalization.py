@@ -538,3 +538,72 @@ def test_segment_batch_gives_teacher_forced_sequences(sway_adapt: list[list[Segm
         assert x.dtype == y.dtype == np.float32
         assert np.allclose(x[1:, :3], y[:-1])  # the input carries the previous target
         assert np.allclose(y, s.reparam[1:])
+
+
+# ---------------------------------------------------------------------------- 7. fast step
+@pytest.mark.parametrize("name", ["experts", "experts_ns"])
+def test_the_stacked_step_is_the_members_step_after_every_change(
+    name: str, prior: TransitionSet, experts: list[LSTMModel], sway_adapt: list[list[Segment]]
+) -> None:
+    own: list[LSTMModel] = []  # copies of the experts: changed below, not shared
+    for e in experts:
+        c = type(e).from_arrays(e.spec, e.config_dict(), e.arrays())
+        assert isinstance(c, LSTMModel)
+        own.append(c)
+    sc = with_experts(name, prior, own)
+    good = [segment_batch(b) for b in sway_adapt]
+    for b in good[:2]:
+        assert sc.update(b).accepted
+    rng = np.random.default_rng(7)
+    seq = make_inputs(sc, 6, 8, rng)
+    warm = sc.warmup(make_inputs(sc, 6, 5, rng))  # a state from predict_sequence
+
+    def run(stacked: bool) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        sc.stacked = stacked
+        st, ys = warm, []
+        for k in range(seq.shape[1]):  # inputs in C and in Fortran order
+            y, st = sc.step(np.asfortranarray(seq[:, k]) if k % 2 else seq[:, k], st)
+            ys.append(y)
+        sc.stacked = True
+        return np.stack(ys, axis=1), st
+
+    def stacked_vs_members() -> np.ndarray:
+        """The stacked step's predictions, checked against the members' step."""
+        assert sc._stacked() is not None  # the fast path is the one taken
+        keep = [s.copy() for s in warm]
+        ys, st = run(True)
+        ref, ref_st = run(False)
+        assert all(np.array_equal(a, b) for a, b in zip(keep, warm, strict=True))
+        assert np.abs(ys - ref).max() <= 1e-5 * max(1.0, np.abs(ref).max())
+        for a, b in zip(st, ref_st, strict=True):
+            assert a.shape == b.shape and a.dtype == b.dtype
+            assert np.abs(a - b).max() <= 1e-5
+        return ys
+
+    before = stacked_vs_members()
+    assert sc.update(good[2]).accepted  # another update: the stacked weights follow
+    updated = stacked_vs_members()
+    assert not np.allclose(updated, before, atol=1e-4)
+    opt = sc.optimizer()
+    lr = opt.param_groups[0]["lr"]
+    for g in opt.param_groups:  # steps taken, then undone
+        g["lr"] = 1e6
+    assert not sc.update(good[3]).accepted
+    for g in opt.param_groups:
+        g["lr"] = lr
+    assert np.array_equal(stacked_vs_members(), updated)
+    with torch.no_grad():  # direct changes of the weights
+        sc.combiner.bias.add_(0.1)
+        own[0].net.lstm.weight_hh_l0.mul_(0.5)
+    changed = stacked_vs_members()
+    assert not np.allclose(changed, updated, atol=1e-4)
+    sc.out_mean[0] += 0.1  # of the units, in place or not
+    own[1].in_std = own[1].in_std * 2.0
+    assert not np.allclose(stacked_vs_members(), changed, atol=1e-4)
+
+    # members of other sizes: one after the other, as before
+    small = type(own[0])(NONE, "reparam", replace(own[0].config, hidden=20))
+    sc.set_experts([*own[:2], small], ["A", "B", "small"])
+    assert sc._stacked() is None
+    y, st = sc.step(seq[:, 0], sc.initial_state(6))
+    assert y.shape == (6, 3) and st[4].shape == (6, 1, 20)

@@ -542,6 +542,11 @@ class Experts(Scheme):
         n_in = STEP_SIZE * (n_experts + (1 if self.with_new_user else 0))
         self.combiner = nn.Linear(max(n_in, STEP_SIZE), STEP_SIZE)
         self._init_combiner()
+        self.stacked = True
+        """Step all members at once when they allow it (:meth:`step`); False: always one
+        member after the other (the reference the stacked step is checked against)."""
+        self._stack: tuple[tuple[object, ...], list[object], _Stacked | None] | None = None
+        self._stack_last: tuple[State, np.ndarray, np.ndarray] | None = None
 
     def _init_combiner(self) -> None:
         m = len(self.expert_models)
@@ -703,6 +708,157 @@ class Experts(Scheme):
 
     def step(self, inputs: np.ndarray, state: State) -> tuple[np.ndarray, State]:
         x = self.check_inputs(inputs)
+        st = self._stacked() if self.stacked else None
+        if st is not None:
+            return self._step_stacked(st, x, state)
+        return self._step_members(x, state)
+
+    # The stacked step. When every member (the experts, then the new-user model) is a
+    # 1-layer LSTM of one hidden size H with a linear head, the n members' step is one
+    # product of the stacked input weights with the inputs (each member's input
+    # standardization folded into its weights and bias), one batched product of the n
+    # recurrent matrices with the n hidden states, the gates' activations in place and
+    # one product of an output matrix that folds the members' heads, their output units,
+    # the scheme's units and the combiner (all folded in float64, then float32).
+    # Everything is feature-major (features x batch), as in LSTMModel.step; the new state
+    # is returned as batch-first views of two n x H x B arrays, and a state that is the
+    # very tuple the previous step returned is read from those arrays without a copy.
+    #
+    # The folded weights are cached under a key made of the identity and the version
+    # counter (``Tensor._version``, bumped by every in-place change: optimizer steps,
+    # ``copy_`` when an update is undone, ``load_state_dict``) of every parameter of the
+    # members and the combiner, and of the bytes of every member's and the scheme's units:
+    # any change of the weights or the units, or of the members themselves, rebuilds it.
+    # (A write through ``.data``, which bypasses the version counter, is not seen.)
+
+    def _stack_members(self) -> list[tuple[LSTMNet, tuple[np.ndarray, ...]]] | None:
+        """``(net, (in_mean, in_std, out_mean, out_std))`` of every member, or None when
+        they cannot be stacked (none, more than one layer, sizes that differ)."""
+        members: list[tuple[LSTMNet, tuple[np.ndarray, ...]]] = []
+        for e in self.expert_models:
+            if not isinstance(e, LSTMModel):
+                return None
+            members.append((e.net, (e.in_mean, e.in_std, e.out_mean, e.out_std)))
+        if self.with_new_user:
+            units = (self.in_mean, self.in_std, self.out_mean, self.out_std)
+            members.append((self.new_user, units))
+        if not members:
+            return None
+        hidden = members[0][0].lstm.hidden_size
+        for net, _ in members:
+            lstm, head = net.lstm, net.head
+            if not (
+                isinstance(lstm, nn.LSTM)
+                and isinstance(head, nn.Linear)
+                and lstm.num_layers == 1
+                and lstm.hidden_size == hidden
+                and lstm.input_size == self.input_size
+                and lstm.bias
+                and not lstm.bidirectional
+                and lstm.proj_size == 0
+                and head.in_features == hidden
+                and head.out_features == STEP_SIZE
+                and head.bias is not None
+            ):
+                return None
+        if self.combiner.in_features != STEP_SIZE * len(members):
+            return None
+        return members
+
+    def _stack_key(self) -> tuple[tuple[object, ...], list[object]]:
+        """What the stacked weights are folded from: the identity of every member, its
+        net, the net's modules and their parameters, each parameter's version, the bytes
+        of every member's units and the scheme's; cheap to make (it is made every step).
+        Also the objects whose identities it holds (kept with the cache, so that none of
+        those identities can be reused by another object while it is kept)."""
+        key: list[object] = [
+            self.in_mean.tobytes(),
+            self.in_std.tobytes(),
+            self.out_mean.tobytes(),
+            self.out_std.tobytes(),
+        ]
+        mods: list[nn.Module] = [self.combiner]
+        refs: list[object] = [*self.expert_models, self.new_user]
+        for e in self.expert_models:
+            net = getattr(e, "net", None)
+            key += (id(e), id(net))
+            refs.append(net)
+            for u in (e.in_mean, e.in_std, e.out_mean, e.out_std):
+                key.append(u.tobytes() if isinstance(u, np.ndarray) else u)
+            if isinstance(net, nn.Module):
+                mods += [m for m in net._modules.values() if m is not None]
+        if self.with_new_user:
+            key.append(id(self.new_user))
+            mods += [m for m in self.new_user._modules.values() if m is not None]
+        refs += mods
+        for mod in mods:
+            key.append(id(mod))
+            for t in mod._parameters.values():
+                key += (id(t), None if t is None else t._version)
+                refs.append(t)
+        return tuple(key), refs
+
+    def _stacked(self) -> _Stacked | None:
+        """The folded weights of the members (see above), rebuilt when stale; None when
+        the members cannot be stacked."""
+        key, refs = self._stack_key()
+        if self._stack is None or self._stack[0] != key:
+            members = self._stack_members()
+            folded = None
+            if members is not None:
+                folded = _fold(members, self.combiner, self.out_mean, self.out_std)
+            self._stack = (key, refs, folded)
+        return self._stack[2]
+
+    def _step_stacked(self, st: _Stacked, x: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+        n, hh, b = st.n, st.hidden, x.shape[0]
+        if len(state) != 2 * n or any(s.shape != (b, 1, hh) for s in state):
+            raise ModelError(
+                f"{self.name}: the state must be {2 * n} arrays of {b} x 1 x {hh}, not "
+                f"{', '.join('x'.join(map(str, np.shape(s))) for s in state)}"
+            )
+        last = self._stack_last
+        if (
+            last is not None
+            and len(last[0]) == len(state)
+            and all(a is s for a, s in zip(last[0], state, strict=True))
+        ):
+            h0, c0 = last[1], last[2]
+        else:
+            h0 = np.empty((n, hh, b), dtype=np.float32)
+            c0 = np.empty((n, hh, b), dtype=np.float32)
+            for i in range(n):
+                h0[i] = state[2 * i][:, 0, :].T
+                c0[i] = state[2 * i + 1][:, 0, :].T
+        h_new = np.empty((n, hh, b), dtype=np.float32)
+        c_new = np.empty((n, hh, b), dtype=np.float32)
+        d = x.shape[1]
+        x1 = np.empty((d + 1, b), dtype=np.float32)  # [x^T; 1]: the bias is a column
+        x1[:d] = x.T
+        x1[d] = 1.0
+        with torch.inference_mode():
+            g = torch.mm(st.w_in, torch.from_numpy(x1)).view(n, 4 * hh, b)
+            g.baddbmm_(st.w_hh, torch.from_numpy(h0))
+            g4 = g.view(n, 4, hh, b)
+            g4[:, :2].sigmoid_()
+            gi, gf, gc, go = g4.unbind(1)  # PyTorch's gate order: input, forget, cell, output
+            gc.tanh_()
+            go.sigmoid_()
+            c = torch.from_numpy(c_new)
+            torch.mul(gf, torch.from_numpy(c0), out=c)
+            c.addcmul_(gi, gc)
+            h = torch.from_numpy(h_new)
+            torch.tanh(c, out=h)
+            h.mul_(go)
+            y = torch.addmm(st.b_out, st.w_out, h.view(n * hh, b))  # 3 x B, normalized
+        hs = h_new.transpose(0, 2, 1)[:, :, None]  # n x B x 1 x H views
+        cs = c_new.transpose(0, 2, 1)[:, :, None]
+        out = tuple(a for hc in zip(hs, cs, strict=True) for a in hc)
+        self._stack_last = (out, h_new, c_new)
+        return y.numpy().T.astype(np.float64) * self.out_std + self.out_mean, out
+
+    def _step_members(self, x: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+        """One step of each member after the other, then the combiner (the reference)."""
         parts, new = self._split(state), []
         outs = []
         for e, st in zip(self.expert_models, parts, strict=False):
@@ -748,6 +904,74 @@ class ExpertsNS(Experts):
 
     name = "experts_ns"
     with_new_user = False
+
+
+@dataclass(frozen=True)
+class _Stacked:
+    """The members of :class:`Experts` folded for the stacked step (see ``Experts.step``)."""
+
+    n: int
+    """Members."""
+    hidden: int
+    """Units of each member's LSTM."""
+    w_in: torch.Tensor
+    """``4Hn x (D + 1)``: every member's input weights, its input standardization folded
+    in, and its biases (both of them and the standardization's shift) as the last column."""
+    w_hh: torch.Tensor
+    """``n x 4H x H``: the recurrent weights."""
+    w_out: torch.Tensor
+    """``3 x Hn``: heads, output units and combiner, to the scheme's normalized output."""
+    b_out: torch.Tensor
+    """``3 x 1``."""
+
+
+def _fold(
+    members: list[tuple[LSTMNet, tuple[np.ndarray, ...]]],
+    combiner: nn.Linear,
+    out_mean: np.ndarray,
+    out_std: np.ndarray,
+) -> _Stacked:
+    """The stacked weights of ``members`` (each ``(net, (in_mean, in_std, out_mean,
+    out_std))``) and the combiner, the scheme's output units ``out_mean``, ``out_std``.
+
+    A member computes its gates from ``(x[:3] - im) / is`` and the rest of ``x``: its
+    first three input columns are divided by ``is`` and ``W[:, :3] @ (im / is)`` leaves
+    its bias. Its prediction ``(Wh h + bh) * os + om`` enters the combiner in the scheme's
+    units, ``z = (os / OS) (Wh h + bh) + (om - OM) / OS``, so the combiner's block ``C``
+    of the member gives ``C diag(os / OS) Wh`` on its hidden state and
+    ``C ((os / OS) bh + (om - OM) / OS)`` added to the combiner's bias."""
+
+    def f64(t: object) -> np.ndarray:
+        assert isinstance(t, torch.Tensor)
+        return t.detach().cpu().double().numpy()
+
+    def f32(a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+
+    om_s, os_s = out_mean.astype(np.float64), out_std.astype(np.float64)
+    cw, cb = f64(combiner.weight), f64(combiner.bias).copy()
+    w_in, w_hh, w_out = [], [], []
+    for m, (net, (im, is_, om, os_)) in enumerate(members):
+        lstm, head = net.lstm, net.head
+        w = f64(lstm.weight_ih_l0).copy()
+        b = f64(lstm.bias_ih_l0) + f64(lstm.bias_hh_l0)
+        inv = 1.0 / is_.astype(np.float64)
+        b -= w[:, :STEP_SIZE] @ (im.astype(np.float64) * inv)
+        w[:, :STEP_SIZE] *= inv
+        w_in.append(np.concatenate([w, b[:, None]], axis=1))
+        w_hh.append(f64(lstm.weight_hh_l0))
+        c = cw[:, STEP_SIZE * m : STEP_SIZE * (m + 1)]
+        scale = os_.astype(np.float64) / os_s
+        w_out.append(c @ (scale[:, None] * f64(head.weight)))
+        cb += c @ (scale * f64(head.bias) + (om.astype(np.float64) - om_s) / os_s)
+    return _Stacked(
+        n=len(members),
+        hidden=members[0][0].lstm.hidden_size,
+        w_in=f32(np.concatenate(w_in)),
+        w_hh=f32(np.stack(w_hh)),
+        w_out=f32(np.concatenate(w_out, axis=1)),
+        b_out=f32(cb[:, None]),
+    )
 
 
 # ---------------------------------------------------------------------------- helpers
