@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable, Iterator
@@ -52,16 +53,23 @@ def write_with(target: str | Path, writer: Callable[[Path], None]) -> None:
         writer(tmp)
 
 
-def plain(obj: Any) -> Any:
-    """JSON-ready plain data of dataclasses (configs), enums, tuples and numpy scalars."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {fl.name: plain(getattr(obj, fl.name)) for fl in dataclasses.fields(obj)}
-    if isinstance(obj, (list, tuple)):
-        return [plain(v) for v in obj]
-    if isinstance(obj, dict):
-        return {str(k): plain(v) for k, v in obj.items()}
-    if hasattr(obj, "item") and callable(obj.item) and not isinstance(obj, (str, bytes)):
-        return obj.item()
-    if hasattr(obj, "value") and isinstance(obj.value, (str, int)):
-        return obj.value
-    return obj
+def plain(obj: Any, *, nan_as_none: bool = False) -> Any:
+    """JSON-ready plain data of dataclasses (configs), enums, tuples and numpy scalars;
+    with ``nan_as_none``, non-finite floats become None (JSON null)."""
+
+    def go(o: Any) -> Any:
+        if dataclasses.is_dataclass(o) and not isinstance(o, type):
+            return {fl.name: go(getattr(o, fl.name)) for fl in dataclasses.fields(o)}
+        if isinstance(o, (list, tuple)):
+            return [go(v) for v in o]
+        if isinstance(o, dict):
+            return {str(k): go(v) for k, v in o.items()}
+        if hasattr(o, "item") and callable(o.item) and not isinstance(o, (str, bytes)):
+            o = o.item()
+        elif hasattr(o, "value") and isinstance(o.value, (str, int)):
+            return o.value
+        if nan_as_none and isinstance(o, float) and not math.isfinite(o):
+            return None
+        return o
+
+    return go(obj)

@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +53,7 @@ from pingnav.dynamics.spec import SurroundingsEncoder
 from pingnav.dynamics.transitions import Segment, TransitionSet, slice_segment
 from pingnav.errors import PingnavError
 from pingnav.experiments.runner import FoldRunner, LocalRunner
-from pingnav.fsio import write_json_atomic, write_text_atomic, write_with
+from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 from pingnav.personalization.schemes import (
     SCHEME_NAMES,
     Experts,
@@ -392,7 +392,7 @@ def _metrics(
             }
             for u, (a, t, rule) in splits.items()
         },
-        "config": _jsonable(asdict(cfg)),
+        "config": plain(cfg, nan_as_none=True),
         "curves": {},
         "per_user": {r.user: {} for r in results},
         "table": {},
@@ -544,27 +544,15 @@ def _converge(pts: list[dict[str, Any]]) -> float | None:
     return None
 
 
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, np.generic):
-        return o.item()
-    return o
-
-
 # ---------------------------------------------------------------------------- outputs
 def write_outputs(m: dict[str, Any], cfg: AdaptationConfig, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "config.json", _jsonable(asdict(cfg)))
+    write_json_atomic(out / "config.json", plain(cfg, nan_as_none=True))
     for k in m["curves"][next(iter(m["curves"]))]:
         write_with(out / f"adaptation_{k}s.png", _plotter(_figure, m, k))
         write_with(out / f"per_user_{k}s.png", _plotter(_figure_users, m, k))
     write_text_atomic(out / "report.md", _report(m))
-    write_json_atomic(out / "metrics.json", _jsonable(m))
+    write_json_atomic(out / "metrics.json", plain(m, nan_as_none=True))
 
 
 def _plotter(

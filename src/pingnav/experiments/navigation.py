@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +43,7 @@ import numpy as np
 
 from pingnav.errors import PingnavError
 from pingnav.experiments.runner import FoldRunner, LocalRunner
-from pingnav.fsio import write_json_atomic, write_text_atomic, write_with
+from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 from pingnav.planning.mpc import MPCConfig
 
 POLICIES = ("navcog", "mpc_agnostic", "ping")
@@ -291,7 +291,11 @@ def _metrics(results: Sequence[dict[str, Any]], cfg: NavigationConfig) -> dict[s
         by[r["policy"]].append(r)
     for p in by:
         by[p].sort(key=lambda r: r["trial"])
-    out: dict[str, Any] = {"config": _jsonable(asdict(cfg)), "policies": {}, "comparisons": {}}
+    out: dict[str, Any] = {
+        "config": plain(cfg, nan_as_none=True),
+        "policies": {},
+        "comparisons": {},
+    }
     for p, rs in by.items():
         arr = [r["arrival_time_s"] for r in rs if r["arrived"]]
         dec = [r["decision_ms_median"] for r in rs if r["decision_ms_median"] is not None]
@@ -339,27 +343,15 @@ def _metrics(results: Sequence[dict[str, Any]], cfg: NavigationConfig) -> dict[s
     return out
 
 
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, np.generic):
-        return o.item()
-    return o
-
-
 def write_outputs(
     m: dict[str, Any], results: Sequence[dict[str, Any]], cfg: NavigationConfig, out: Path
 ) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "config.json", _jsonable(asdict(cfg)))
+    write_json_atomic(out / "config.json", plain(cfg, nan_as_none=True))
     write_with(out / "navigation.png", lambda p: _figure(m, p))
     write_with(out / "example_trials.png", lambda p: _examples(results, p))
     write_text_atomic(out / "report.md", _report(m))
-    write_json_atomic(out / "metrics.json", _jsonable(m))
+    write_json_atomic(out / "metrics.json", plain(m, nan_as_none=True))
 
 
 def _report(m: dict[str, Any]) -> str:

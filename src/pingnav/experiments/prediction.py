@@ -34,10 +34,9 @@ vs horizon per model, the paper's figure).
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +49,7 @@ from pingnav.dynamics.spec import FeatureSpec, ModelError, SurroundingsEncoder
 from pingnav.dynamics.transitions import TransitionSet
 from pingnav.errors import PingnavError
 from pingnav.experiments.runner import FoldRunner, LocalRunner
-from pingnav.fsio import write_json_atomic, write_text_atomic, write_with
+from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 
 PROTOCOLS = ("loo", "standard")
 PAPER_EPE20_M = {"lstm_velocity": 10.5, "lstm_reparam": 9.1}
@@ -290,7 +289,7 @@ def _metrics(
             **info,
         },
         "protocol": cfg.protocol,
-        "config": _jsonable(asdict(cfg)),
+        "config": plain(cfg, nan_as_none=True),
         "folds": [r.name for r in results],
         "results": {},
         "per_fold": {},
@@ -402,27 +401,15 @@ def _published(m: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, np.generic):
-        return o.item()
-    return o
-
-
 # ---------------------------------------------------------------------------- outputs
 def write_outputs(metrics: dict[str, Any], cfg: PredictionConfig, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "config.json", _jsonable(asdict(cfg)))
+    write_json_atomic(out / "config.json", plain(cfg, nan_as_none=True))
     table = _table(metrics)
     write_text_atomic(out / "table.md", table)
     write_text_atomic(out / "report.md", _report(metrics, table))
     write_with(out / "prediction_error.png", lambda p: _figure(metrics, p))
-    write_json_atomic(out / "metrics.json", _jsonable(metrics))
+    write_json_atomic(out / "metrics.json", plain(metrics, nan_as_none=True))
 
 
 def _fmt(v: Any, nd: int = 2) -> str:
