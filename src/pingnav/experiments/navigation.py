@@ -70,6 +70,8 @@ class NavigationConfig:
     """The planner of the MPC policies."""
     cohort_seed: int = 0
     """Seed of the cohort the models learn from."""
+    cohort_users: int = 9
+    """Users of that cohort (the study's 9; fewer for quick runs)."""
     model_updates: int = 1500
     """SGD updates of the person-agnostic model and of each expert."""
     seed: int = 0
@@ -229,7 +231,13 @@ def train_models(
         return out
     if progress:
         progress("cohort")
-    ds, _ = generate_cohort(CohortConfig(seed=cfg.cohort_seed))
+    ds, _ = generate_cohort(
+        CohortConfig(
+            seed=cfg.cohort_seed,
+            n_users=cfg.cohort_users,
+            guide_dog_users=1 if cfg.cohort_users >= 2 else 0,
+        )
+    )
     plan = default_building()
     spec = FeatureSpec()
     ts = build_transitions(ds, spec, plan, pose="est")

@@ -1,0 +1,68 @@
+"""The navigation evaluation end to end on a small budget, and a trial's determinism."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from pingnav.experiments.navigation import (
+    POLICIES,
+    NavigationConfig,
+    NavigationError,
+    TrialTask,
+    run_navigation,
+    run_trial,
+    train_models,
+)
+from pingnav.planning.mpc import MPCConfig
+
+SMALL = NavigationConfig(
+    trials=2,
+    cohort_users=2,
+    model_updates=20,
+    mpc=MPCConfig(horizon_steps=8, n_candidates=8),
+    max_time_s=150.0,
+    workers=1,
+)
+
+
+@pytest.fixture(scope="module")
+def models() -> dict[str, object]:
+    return train_models(SMALL)
+
+
+def test_short_navigation_experiment_end_to_end(tmp_path: Path) -> None:
+    m = run_navigation(SMALL, tmp_path)
+    assert set(m["policies"]) == set(POLICIES)
+    for p, r in m["policies"].items():
+        assert r["n_trials"] == 2, p
+        assert 0.0 <= r["on_path_fraction"] <= 1.0 and 0.0 <= r["arrival_rate"] <= 1.0
+        assert r["reward_mean"] < 0 and r["n_instructions_mean"] > 0
+    assert m["policies"]["navcog"]["decision_ms_median"] is None
+    assert m["policies"]["ping"]["decision_ms_median"] is not None
+    comp = m["comparisons"]["ping_vs_navcog"]["large_deviations"]
+    assert {"mean", "ci95", "n"} <= set(comp) and comp["n"] == 2
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    assert on_disk["policies"] == json.loads(json.dumps(m["policies"]))
+    for f in ("report.md", "config.json", "navigation.png", "example_trials.png"):
+        assert (tmp_path / f).stat().st_size > 0
+    # the same walkers for every policy: trial i walks the same route under each
+    routes = {(t["trial"], t["policy"]): t["route"] for t in m["trials"]}
+    assert all(routes[(i, p)] == routes[(i, "navcog")] for i in range(2) for p in POLICIES)
+
+
+def test_a_trial_is_deterministic_for_its_seed(models: dict[str, object]) -> None:
+    a = run_trial(TrialTask(1, "ping", SMALL, models))
+    b = run_trial(TrialTask(1, "ping", SMALL, models))
+    keys = ("reward", "on_path_fraction", "large_deviations", "arrived", "n_instructions")
+    assert {k: a[k] for k in keys} == {k: b[k] for k in keys}
+    assert a["_log"]["true"] == b["_log"]["true"]
+    other = run_trial(TrialTask(0, "ping", SMALL, models))
+    assert other["_log"]["true"] != a["_log"]["true"]
+
+
+def test_unknown_policy_is_refused() -> None:
+    with pytest.raises(NavigationError, match="unknown policies nope"):
+        NavigationConfig(policies=("navcog", "nope"))
