@@ -27,6 +27,7 @@ from pingnav.dynamics.contract import check_model, make_inputs
 from pingnav.dynamics.lstm import LSTMModel
 from pingnav.dynamics.spec import FeatureSpec, ModelError
 from pingnav.dynamics.transitions import Segment, TransitionSet, build_transitions, slice_segment
+from pingnav.experiments.adaptation import stream_batches
 from pingnav.mdp.reparam import wrap
 from pingnav.personalization.schemes import (
     SCHEME_NAMES,
@@ -119,25 +120,9 @@ def swaying(user: str, n_walks: int, steps: int, seed: int) -> TransitionSet:
 
 
 def stream(data: TransitionSet, steps: int = BATCH_STEPS) -> list[list[Segment]]:
-    """``data`` in walking order cut into batches of ``steps`` target steps (a piece of a
-    segment carries the pose before it, so every step after a segment's first is a
-    target exactly once)."""
-    batches: list[list[Segment]] = []
-    cur: list[Segment] = []
-    room = steps
-    for seg in data:
-        a = 1
-        while a < seg.n_steps:
-            k = min(room, seg.n_steps - a)
-            cur.append(slice_segment(seg, a - 1, a + k))
-            a += k
-            room -= k
-            if room == 0:
-                batches.append(cur)
-                cur, room = [], steps
-    if cur:
-        batches.append(cur)
-    return batches
+    """``data`` in walking order cut into batches of ``steps`` target steps (the
+    adaptation experiment's own stream)."""
+    return stream_batches(data, steps)
 
 
 @pytest.fixture(scope="module")

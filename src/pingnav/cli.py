@@ -556,8 +556,6 @@ def experiment_adaptation(
     """
     import dataclasses
 
-    from tqdm import tqdm
-
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
     from pingnav.experiments.adaptation import AdaptationConfig, run_adaptation
@@ -575,19 +573,8 @@ def experiment_adaptation(
     ds, plan, info = open_dataset(dataset, _default_data(), seed=seed, weallwalk_groups=("WC",))
     spec = FeatureSpec(surroundings="obstacles" if plan is not None else "none")
     ts = build_transitions(ds, spec, plan)
-    bars: dict[str, Any] = {}
-
-    def tick(stage: str, done: int, total: int) -> None:
-        bar = bars.get(stage)
-        if bar is None:
-            bar = bars[stage] = tqdm(total=total, desc=stage, unit="fold", disable=None)
-        bar.update(done - bar.n)
-
-    try:
+    with _StageBars(unit="fold") as tick:
         run_adaptation(ts, plan, cfg, out, progress=tick, dataset_info=info)
-    finally:
-        for bar in bars.values():
-            bar.close()
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {out}")
 
@@ -642,8 +629,6 @@ def experiment_navigation(
     """
     import dataclasses
 
-    from tqdm import tqdm
-
     from pingnav.experiments.navigation import NavigationConfig, run_navigation
     from pingnav.planning.mpc import MPCConfig
 
@@ -660,21 +645,34 @@ def experiment_navigation(
         cfg = dataclasses.replace(
             cfg, policies=tuple(x.strip() for x in policies.split(",") if x.strip())
         )
-    bars: dict[str, Any] = {}
-
-    def tick(stage: str, done: int, total: int) -> None:
-        bar = bars.get(stage)
-        if bar is None:
-            bar = bars[stage] = tqdm(total=total, desc=stage, disable=None)
-        bar.update(done - bar.n)
-
-    try:
+    with _StageBars(unit="it") as tick:
         run_navigation(cfg, out, progress=tick)
-    finally:
-        for bar in bars.values():
-            bar.close()
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {out}")
+
+
+class _StageBars:
+    """One tqdm bar per named stage of a long run; ``with _StageBars() as tick:`` gives
+    the ``progress(stage, done, total)`` callback, and every bar is closed on exit."""
+
+    def __init__(self, unit: str = "it") -> None:
+        self.unit = unit
+        self.bars: dict[str, Any] = {}
+
+    def __enter__(self) -> Any:
+        return self.tick
+
+    def __exit__(self, *exc: object) -> None:
+        for bar in self.bars.values():
+            bar.close()
+
+    def tick(self, stage: str, done: int, total: int) -> None:
+        from tqdm import tqdm
+
+        bar = self.bars.get(stage)
+        if bar is None:
+            bar = self.bars[stage] = tqdm(total=total, desc=stage, unit=self.unit, disable=None)
+        bar.update(done - bar.n)
 
 
 # ---------------------------------------------------------------------------- walkers
