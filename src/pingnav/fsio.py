@@ -54,8 +54,8 @@ def write_with(target: str | Path, writer: Callable[[Path], None]) -> None:
 
 
 def plain(obj: Any, *, nan_as_none: bool = False) -> Any:
-    """JSON-ready plain data of dataclasses (configs), enums, tuples and numpy scalars;
-    with ``nan_as_none``, non-finite floats become None (JSON null)."""
+    """JSON-ready plain data of dataclasses (configs), enums, tuples, paths (as strings)
+    and numpy scalars; with ``nan_as_none``, non-finite floats become None (JSON null)."""
 
     def go(o: Any) -> Any:
         if dataclasses.is_dataclass(o) and not isinstance(o, type):
@@ -64,6 +64,8 @@ def plain(obj: Any, *, nan_as_none: bool = False) -> Any:
             return [go(v) for v in o]
         if isinstance(o, dict):
             return {str(k): go(v) for k, v in o.items()}
+        if isinstance(o, Path):
+            return str(o)
         if hasattr(o, "item") and callable(o.item) and not isinstance(o, (str, bytes)):
             o = o.item()
         elif hasattr(o, "value") and isinstance(o.value, (str, int)):
