@@ -34,21 +34,6 @@ def test_help_on_every_command(capsys: pytest.CaptureFixture[str]) -> None:
         assert code == 0 and "Usage:" in out, cmd
 
 
-def test_demo_writes_figures_and_routes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = run(capsys, "demo", "--out", str(tmp_path))
-    assert code == 0
-    assert "route1: B1-lockers -> F3-office" in out and "take the elevator to floor 3" in out
-    for name in ("route1", "route2", "route3"):
-        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
-    routes = json.loads((tmp_path / "routes.json").read_text())
-    assert set(routes["routes"]) == {"route1", "route2", "route3"}
-    assert routes["total_length_m"] == pytest.approx(
-        sum(r["length_m"] for r in routes["routes"].values())
-    )
-    walk = json.loads((tmp_path / "walk_route1" / "metrics.json").read_text())
-    assert walk["arrived"] is True and "guided walk" in out
-
-
 def test_route_json(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run(
         capsys, "route", "default", "--from", "B1-lockers", "--to", "F3-office", "--json"

@@ -53,8 +53,8 @@ FLOOR = 1
 STRICT = RewardConfig(path_band_m=0.2, off_path_scale_m=0.2)
 """A reward that tells 0.5 m apart (the default 1.5 m band cannot: turning one step early
 or late would stay within it)."""
-SEARCH = MPCConfig(n_candidates=2048, p_instruction=0.14, default_margin=0.0)
-"""Enough candidates (the toy model is cheap) that, at each of the first steps, some
+SEARCH = MPCConfig(n_candidates=2048, p_instruction=0.14, default_margin=0.0, sampling="uniform")
+"""Uniform random shooting (the search itself, free of any default) with enough candidates (the toy model is cheap) that, at each of the first steps, some
 candidate starts "turn left" there and has no other turn within the horizon (about ten
 expected; p = 0.14 maximizes their number)."""
 
@@ -320,6 +320,31 @@ def test_default_margin_keeps_the_default(corridor: tuple[FloorPlan, Route]) -> 
     above = replace(SEARCH, default_margin=gain + 1e-6)
     assert planner(route, config=below).decide(cur, default=np.array([forward])).action == LEFT
     assert planner(route, config=above).decide(cur, default=np.array([forward])).action == forward
+
+
+def test_perturbed_sampling_re_times_the_default(corridor: tuple[FloorPlan, Route]) -> None:
+    """The default says "turn left" 3 steps after the corner: re-timings of it find the
+    corner, and every candidate is a shift or a drop of the default's instruction."""
+    _, route = corridor
+    cfg = MPCConfig(n_candidates=64, default_margin=0.0, p_extra=0.0)
+    late = np.zeros(cfg.horizon_steps, dtype=np.int64)
+    late[3] = LEFT
+    mpc = planner(route, config=cfg)
+    cand = mpc.candidates(0, late)
+    assert cand[0].tolist() == late.tolist()
+    moved = cand[2:]  # after the default and all silence (no previous plan yet)
+    assert set(np.unique(moved).tolist()) <= {SILENCE, LEFT}
+    assert ((moved == LEFT).sum(axis=1) <= 1).all()
+    at = [int(np.nonzero(r)[0][0]) for r in moved if r.any()]
+    assert min(at) == 0 and max(at) <= 3 + cfg.max_shift_steps and len(set(at)) > 3
+    d = mpc.decide(straight_cursor(CORNER_X), default=late)
+    assert d.action == LEFT  # now, not 3 steps late
+    # extras: some samples get one more instruction from the random actions
+    extra = planner(route, config=replace(cfg, p_extra=1.0, p_drop=1.0))
+    rows = extra.candidates(0, late)[2:]
+    assert ((rows > 0).sum(axis=1) == 1).all()
+    with pytest.raises(ValueError, match="sampling"):
+        MPCConfig(sampling="cem")
 
 
 # ---------------------------------------------------------------------------- determinism

@@ -73,6 +73,12 @@ class AgentConfig:
     """Walking time between model updates [s] (the paper: 30 s)."""
     history_steps: int = 20
     """Steps of estimates the model is warmed up on before each decision."""
+    pending_s: float = 8.0
+    """NavCog's latest utterance stays the planner's default (to give now or re-time)
+    until it is given, NavCog says something newer, or this long has passed [s]."""
+    plan_when_default_silent: bool = False
+    """Plan also when NavCog's sequence is silent over the whole horizon (else the agent
+    stays silent then, as NavCog would, without a planner call)."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     """The planner."""
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -106,6 +112,9 @@ class PINGAgent:
         self.vocab = encode_vocabulary()
         self.decisions: list[dict[str, Any]] = []
         self.updates: list[dict[str, Any]] = []
+        self.update_batches: list[Any] = []
+        """The batches of the online updates, in order (to replay them, e.g. to score the
+        model after each update)."""
         self._plan: FloorPlan | None = None
 
     # ------------------------------------------------------------------ Policy
@@ -134,7 +143,7 @@ class PINGAgent:
         self._since_update: list[tuple[tuple[float, float, float, int], int]] = []
         self._t_walk = 0.0
         self._planner: MPCPlanner | None = None
-        self._pending: Instruction | None = None
+        self._pending: tuple[Instruction, float] | None = None
         if self.model is not None and self.config.mode != "navcog":
             dur = np.array(
                 [math.ceil(i.duration_s() / self.config.dt_s) for i in PLANNER_VOCABULARY]
@@ -153,6 +162,7 @@ class PINGAgent:
             )
         self.decisions.clear()
         self.updates.clear()
+        self.update_batches.clear()
 
     def act(self, obs: Observation) -> list[Instruction]:
         """Instructions to start now (called at every simulation tick)."""
@@ -181,13 +191,15 @@ class PINGAgent:
         # is NavCog's to say, as it says it; the speaker is then NavCog's this tick
         own = [i for i in spoken if nearest_index(i) == SILENCE_INDEX]
         words = [i for i in spoken if nearest_index(i) != SILENCE_INDEX]
-        if words:  # NavCog's latest utterance waits for the next decision as its default
-            self._pending = words[0]
+        if words:  # NavCog's latest utterance is the planner's default until given
+            self._pending = (words[0], obs.t_s)
+        if self._pending is not None and obs.t_s - self._pending[1] > self.config.pending_s:
+            self._pending = None
         if own or not tick:  # between decisions NavCog's vibrations still play
             if tick:
                 self._log((e.x, e.y, e.heading_rad, e.floor), own)
             return vib + own
-        pending, self._pending = self._pending, None
+        pending = None if self._pending is None else self._pending[0]
         decision = self._decide(obs, [pending] if pending is not None else [])
         if (
             decision is not None
@@ -195,6 +207,7 @@ class PINGAgent:
             and nearest_index(pending) == (nearest_index(decision))
         ):
             decision = pending  # NavCog's own words (its distances, its landmarks)
+            self._pending = None
         out = [] if decision is None else [decision]
         self._log((e.x, e.y, e.heading_rad, e.floor), out)
         return vib + out
@@ -241,7 +254,9 @@ class PINGAgent:
             return
         from pingnav.personalization.schemes import segment_batch
 
-        rep = self.model.update(segment_batch(segs))  # type: ignore[attr-defined]
+        batch = segment_batch(segs)
+        self.update_batches.append(batch)
+        rep = self.model.update(batch)  # type: ignore[attr-defined]
         self.updates.append(
             {
                 "t_walk_s": self._t_walk,
@@ -275,17 +290,21 @@ class PINGAgent:
         if a.shape[1] != p.shape[1] - 1:
             a = np.zeros((1, p.shape[1] - 1, ENCODING_SIZE), dtype=np.float32)
             a[..., 0] = 1.0
-        cur = warm_start(
-            self.model,
-            History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None),
-            self._enc,
-        )
         busy = (
             math.ceil(max(0.0, obs.speech_ends_s - obs.t_s) / self.config.dt_s)
             if obs.speaking
             else 0
         )
+        if busy > 0:  # speech is playing: silence is the only action, nothing to plan
+            return None
+        cur = warm_start(
+            self.model,
+            History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None),
+            self._enc,
+        )
         default = self._navcog_sequence(obs, cur, rules)
+        if not default.any() and not self.config.plan_when_default_silent:
+            return None
         d = self._planner.decide(cur, busy_steps=busy, default=default)
         self.decisions.append(
             {"t_s": obs.t_s, "action": d.action, "return": d.best_return, **d.seconds}

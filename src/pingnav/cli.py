@@ -29,51 +29,74 @@ def cli() -> None:
 @cli.command()
 @click.option(
     "--out",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     default=Path("out/demo"),
     show_default=True,
-    help="Folder for the figures and routes.json.",
+    help="Folder for report.html, metrics.json, config.json, run.json and the figures.",
 )
-def demo(out: Path) -> None:
-    """The main job on the embedded default building.
+@click.option(
+    "--fresh", is_flag=True, help="Ignore the cache: regenerate the cohort, retrain the experts."
+)
+@click.option(
+    "--seed", type=int, default=2018, show_default=True, help="Seed of the new simulated user."
+)
+@click.option(
+    "--route",
+    "route_name",
+    type=click.Choice(["route1", "route2", "route3"]),
+    default="route1",
+    show_default=True,
+    help="The study route the new user walks.",
+)
+@click.option(
+    "--quick",
+    is_flag=True,
+    help="A first look in about a minute: a 3-user cohort, short training, a smaller planner.",
+)
+def demo(out: Path, fresh: bool, seed: int, route_name: str, quick: bool) -> None:
+    """The main job: PING against NavCog's rules on a new simulated user.
 
-    Plans the study's three routes (route1: basement to third floor, route2: third to
-    first, route3: first back to the basement), draws each on the building
-    (OUT/route1.png, ...), writes OUT/routes.json and prints each route's instructions;
-    then runs one guided walk of a simulated cane user on route1 under NavCog's rules
-    with the localizer in the loop (OUT/walk_route1/: trajectory, instructions, plot,
-    metrics.json).
+    Generates the simulated cohort on the embedded building (or reuses it from the cache,
+    $PINGNAV_CACHE or ~/.cache/pingnav, keyed by config and code version), pretrains the
+    weighted experts on it (cached too), then guides a new user from the wide population
+    along the route twice with the same seeds: by PING (adapting online every 30 s) and
+    by NavCog's rules. Writes OUT/report.html (self-contained: both trajectories with
+    their instruction points, this user's adaptation curve, the metrics side by side),
+    OUT/metrics.json, config.json and run.json. PyTorch runs on one thread.
     """
-    from pingnav.building.default import ROUTES, default_building
-    from pingnav.building.draw import draw_plan, save_figure
-    from pingnav.building.graph import CorridorGraph
-    from pingnav.building.route import describe, plan_route
-    from pingnav.fsio import write_json_atomic
+    from pingnav.experiments.demo import DemoConfig, run_demo
+    from pingnav.experiments.runner import limit_threads
 
-    plan = default_building()
-    graph = CorridorGraph(plan)
-    summary: dict[str, Any] = {"building": plan.name, "routes": {}}
-    for name, (a, b) in ROUTES.items():
-        route = plan_route(graph, a, b)
-        click.echo(f"{name}: {a} -> {b}, {route.length_m:.1f} m, floors {_floors(route.floors)}")
-        for line in describe(route):
-            click.echo(f"  {line}")
-        fig = draw_plan(plan, route, title=f"{plan.name} building, {name}: {a} -> {b}")
-        save_figure(fig, out / f"{name}.png")
-        summary["routes"][name] = route.to_json()
-    summary["total_length_m"] = round(sum(r["length_m"] for r in summary["routes"].values()), 3)
-    write_json_atomic(out / "routes.json", summary)
-    click.echo(f"total {summary['total_length_m']:.1f} m; figures and routes.json in {out}")
+    _check_out_dir(out)
+    limit_threads(1)  # the planner's batches are small: more threads only contend
+    cfg = DemoConfig(user_seed=seed, route=route_name)
+    if quick:
+        cfg = cfg.quick()
+    with _StageBars(unit="step") as tick:
+        m = run_demo(cfg, out, fresh=fresh, progress=tick)
+    pol = m["policies"]
+    for p, label in (("navcog", "NavCog's rules"), ("ping", "PING")):
+        r = pol[p]
+        at = r["arrival_time_s"]
+        click.echo(
+            f"{label:15s} arrived {r['arrived']!s:5s} "
+            f"in {'-' if at is None else f'{at:.0f} s'}, "
+            f"{100 * r['on_path_fraction']:.0f}% of the time within 1.5 m of the path, "
+            f"{r['large_deviations']} large deviations, {r['n_instructions']} instructions"
+        )
+    ad = m["adaptation"]["epe_m"].get("20.0")
+    if ad:
+        click.echo(
+            f"adaptation: 20 s end-point error on this user's other walk {ad[0]:.2f} m -> "
+            f"{ad[-1]:.2f} m after {len(ad) - 1} updates"
+        )
+    click.echo(f"cache: {m['cache']}; took {m['seconds']['total']:.0f} s")
+    click.echo(f"report: {out / 'report.html'}")
 
-    from pingnav.experiments.simulate import SimulateConfig, run_simulate
 
-    click.echo("guided walk: a simulated cane user on route1 under NavCog's rules (seed 0)")
-    m = run_simulate(SimulateConfig(route="route1", seed=0), out / "walk_route1")
-    click.echo(
-        f"  arrived {m['arrived']} in {m['duration_s']:.0f} s, walked {m['path_length_m']:.0f} m, "
-        f"{m['n_spoken']} spoken instructions, localization error "
-        f"{m['localization_error_mean_m']:.2f} m; outputs in {out / 'walk_route1'}"
-    )
+def _check_out_dir(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise click.BadParameter(f"{out} is a file, not a folder", param_hint="--out")
 
 
 # ---------------------------------------------------------------------------- building

@@ -101,8 +101,27 @@ def trial_seeds(root: int, index: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([root, index])
 
 
-def run_trial(task: TrialTask) -> dict[str, Any]:
-    """One walker guided by one policy (the walker's seeds do not depend on the policy)."""
+def trial_profile(cfg: NavigationConfig, index: int) -> Any:
+    """The profile of walker ``index`` of the population (the same for every policy)."""
+    from pingnav.walkers.profile import sample_profile
+
+    s_profile = trial_seeds(cfg.seed, index).spawn(5)[0]
+    return sample_profile(np.random.default_rng(s_profile), wide=cfg.wide)
+
+
+def guided_walk(
+    index: int,
+    policy: str,
+    cfg: NavigationConfig,
+    models: dict[str, Any],
+    route_name: str,
+    *,
+    profile: Any = None,
+) -> tuple[Any, Any]:
+    """Walker ``index`` of the population (its seeds from ``cfg.seed`` and ``index``, the
+    same for every policy) on ``route_name``, guided by ``policy``; returns the
+    :class:`~pingnav.simulation.WalkLog` and the policy object. ``profile`` overrides the
+    sampled walker profile."""
     from pingnav.agent import AgentConfig, PINGAgent
     from pingnav.building.default import ROUTES, default_building
     from pingnav.building.route import plan_route
@@ -111,15 +130,13 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
     from pingnav.sensing.particle_filter import Localizer
     from pingnav.sensing.phone import PhoneSensors, SensorConfig
     from pingnav.simulation import WalkConfig, run_guided_walk
-    from pingnav.walkers.profile import sample_profile
     from pingnav.walkers.walker import Walker
 
-    cfg = task.config
     plan = default_building()
-    route_name = ROUTE_NAMES[task.index % len(ROUTE_NAMES)]
     route = plan_route(plan, *ROUTES[route_name])
-    s_profile, s_walker, s_sensors, s_loc, s_agent = trial_seeds(cfg.seed, task.index).spawn(5)
-    profile = sample_profile(np.random.default_rng(s_profile), wide=cfg.wide)
+    _, s_walker, s_sensors, s_loc, s_agent = trial_seeds(cfg.seed, index).spawn(5)
+    if profile is None:
+        profile = trial_profile(cfg, index)
     x, y, floor, heading = route.pose_at(0.0)
     start = Pose(x, y, heading, floor)
     walker = Walker(plan, profile, start, np.random.default_rng(s_walker))
@@ -127,25 +144,35 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
     sensors = PhoneSensors(plan, sc, np.random.default_rng(s_sensors))
     loc = Localizer(plan, sc, np.random.default_rng(s_loc), start=start)
     agent: Any
-    if task.policy == "navcog":
+    if policy == "navcog":
         agent = NavCogPolicy()
-    elif task.policy == "mpc_agnostic":
+    elif policy == "mpc_agnostic":
         agent = PINGAgent(
-            task.models["agnostic"],
+            models["agnostic"],
             AgentConfig(mode="mpc", mpc=cfg.mpc),
             np.random.default_rng(s_agent),
         )
     else:
         agent = PINGAgent(
-            _fresh_experts(task.models),
+            _fresh_experts(models),
             AgentConfig(mode="ping", mpc=cfg.mpc),
             np.random.default_rng(s_agent),
         )
-    t0 = time.perf_counter()
     log = run_guided_walk(
         plan, route, walker, agent, sensors, loc, WalkConfig(max_time_s=cfg.max_time_s)
     )
+    return log, agent
+
+
+def run_trial(task: TrialTask) -> dict[str, Any]:
+    """One walker guided by one policy (the walker's seeds do not depend on the policy)."""
+    route_name = ROUTE_NAMES[task.index % len(ROUTE_NAMES)]
+    t0 = time.perf_counter()
+    log, agent = guided_walk(task.index, task.policy, task.config, task.models, route_name)
     wall = time.perf_counter() - t0
+    from pingnav.building.default import default_building
+
+    plan = default_building()
     m = trial_metrics(log, plan)
     dec = [d["total"] for d in getattr(agent, "decisions", [])]
     ups = getattr(agent, "updates", [])

@@ -31,7 +31,8 @@ class FoldRunner(Protocol):
     ) -> list[R]: ...
 
 
-def _limit_threads(n: int) -> None:
+def limit_threads(n: int) -> None:
+    """Limit this process to ``n`` PyTorch and BLAS threads."""
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = str(n)
     import torch
@@ -68,7 +69,7 @@ class LocalRunner:
         with ProcessPoolExecutor(
             max_workers=min(self.workers, n),
             mp_context=ctx,
-            initializer=_limit_threads,
+            initializer=limit_threads,
             initargs=(self.threads_per_worker,),
         ) as pool:
             futures = {pool.submit(fn, t): i for i, t in enumerate(tasks)}

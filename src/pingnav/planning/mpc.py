@@ -6,10 +6,21 @@ sequences of ``horizon_steps`` (40 x 0.5 s = 20 s by default):
 1. the sequence the current default policy would produce (given by the caller, e.g.
    NavCog's instruction now and silence after it);
 2. the previous decision's best sequence shifted by one step (silence appended);
-3. random sequences: at every step where no speech is playing, an instruction is drawn
-   with probability ``p_instruction`` (uniformly from ``random_actions``: by default the
-   vocabulary without silence),
-   and the steps its utterance lasts stay silent.
+3. random sequences, drawn in one of two ways (``sampling``):
+
+   - ``perturb`` (the default): random re-timings of the default policy's sequence. Each
+     of its instructions moves by a uniform random shift of up to ``max_shift_steps``
+     either way (earlier or later), is dropped with probability ``p_drop``, and with
+     probability ``p_extra`` a sample also gets one instruction drawn uniformly from
+     ``random_actions`` at a random free step. The samples stay near what the walker's
+     data were recorded under (NavCog's instructions), where the learned model is
+     trustworthy; a model's errors far from its data cannot then talk the planner into
+     instructions no walker needs (with uniform sampling it did: see
+     ``docs/planning.md``). When the default sequence is silent throughout, samples are
+     drawn as with ``uniform``.
+   - ``uniform``: at every step where no speech is playing, an instruction is drawn with
+     probability ``p_instruction`` (uniformly from ``random_actions``: by default the
+     vocabulary without silence), and the steps its utterance lasts stay silent.
 
 Every candidate obeys the speech constraint (no instruction while one plays, including the
 one playing now). All candidates are rolled out in one batch through the dynamics model
@@ -49,6 +60,17 @@ class MPCConfig:
     """Per free step, the chance that a random candidate starts an instruction."""
     gamma: float = 1.0
     """Discount of future rewards (the paper: 1)."""
+    sampling: str = "perturb"
+    """How random candidates are drawn: ``perturb`` (re-timings of the default sequence)
+    or ``uniform`` (see the module docstring)."""
+    max_shift_steps: int = 6
+    """``perturb``: the largest shift of an instruction, either way [steps]."""
+    p_drop: float = 0.15
+    """``perturb``: the chance that an instruction of the default sequence is left out."""
+    p_extra: float = 0.0
+    """``perturb``: the chance that a sample gets one extra random instruction (0 by
+    default: on validation walkers, seed 1000, 0.25 gave lower rewards and more
+    unarrived walks than 0; ``docs/planning.md``)."""
     default_margin: float = 2.0
     """The default policy's sequence is kept unless another candidate's predicted return
     beats it by this much (reward units: 1 = one step of -1). A model's small errors then
@@ -59,6 +81,10 @@ class MPCConfig:
             raise ValueError("horizon_steps must be >= 1 and n_candidates >= 3")
         if not 0.0 <= self.p_instruction <= 1.0 or not 0.0 < self.gamma <= 1.0:
             raise ValueError("p_instruction must be in [0, 1] and gamma in (0, 1]")
+        if self.sampling not in ("perturb", "uniform"):
+            raise ValueError(f"sampling must be 'perturb' or 'uniform', not {self.sampling!r}")
+        if self.max_shift_steps < 0 or not (0 <= self.p_drop <= 1 and 0 <= self.p_extra <= 1):
+            raise ValueError("max_shift_steps must be >= 0 and p_drop, p_extra in [0, 1]")
 
 
 @dataclass
@@ -146,6 +172,30 @@ class MPCPlanner:
                 seqs[r, j + 1 : min(e, length)] = 0
         return seqs
 
+    def perturbed_sequences(self, n: int, busy_steps: int, default: np.ndarray) -> np.ndarray:
+        """``n x L`` random re-timings of ``default`` (see ``sampling`` in the module
+        docstring), obeying the speech constraint."""
+        cfg = self.config
+        length = cfg.horizon_steps
+        pos = np.nonzero(default[:length])[0]
+        acts = default[pos]
+        lo = min(max(busy_steps, 0), length - 1)
+        shift = self.rng.integers(-cfg.max_shift_steps, cfg.max_shift_steps + 1, (n, len(pos)))
+        keep = self.rng.random((n, len(pos))) >= cfg.p_drop
+        extra = self.rng.random(n) < cfg.p_extra
+        extra_at = self.rng.integers(lo, length, n)
+        extra_act = self.random_actions[self.rng.integers(0, len(self.random_actions), n)]
+        seqs = np.zeros((n, length), dtype=np.int64)
+        at = np.clip(pos[None, :] + shift, lo, length - 1)
+        for r in range(n):
+            for k in np.nonzero(keep[r])[0].tolist():
+                if seqs[r, at[r, k]] == 0:
+                    seqs[r, at[r, k]] = acts[k]
+            if extra[r] and seqs[r, extra_at[r]] == 0:
+                seqs[r, extra_at[r]] = extra_act[r]
+            seqs[r] = self.sanitize(seqs[r], busy_steps)
+        return seqs
+
     def candidates(self, busy_steps: int, default: np.ndarray | None) -> np.ndarray:
         """``C x L`` sequences: the default policy's first (silence when there is none),
         then the shifted previous best, all silence, and random ones."""
@@ -160,7 +210,11 @@ class MPCPlanner:
             rows.append(self.sanitize(shifted, busy_steps))
         rows.append(np.zeros(length, dtype=np.int64))  # silence throughout
         n_rand = cfg.n_candidates - len(rows)
-        return np.concatenate([np.stack(rows), self.random_sequences(n_rand, busy_steps)])
+        if cfg.sampling == "perturb" and rows[0].any():
+            rand = self.perturbed_sequences(n_rand, busy_steps, rows[0])
+        else:
+            rand = self.random_sequences(n_rand, busy_steps)
+        return np.concatenate([np.stack(rows), rand])
 
     # ------------------------------------------------------------------ decide
     def decide(
