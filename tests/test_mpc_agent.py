@@ -283,6 +283,11 @@ def test_no_instruction_while_one_plays(corridor: tuple[FloorPlan, Route]) -> No
         first = next((j for j in range(b, len(s)) if s[j]), None)
         if first is not None:  # the first instruction once the speaker is free is kept
             assert out[first] == s[first] and not out[:first].any()
+    # the batched form agrees with the one-row form
+    many = rng.integers(0, len(VOCAB), size=(50, 12)) * (rng.random((50, 12)) < 0.5)
+    for b in (0, 2, 5):
+        rows = mpc.sanitize_batch(many, b)
+        assert all(np.array_equal(rows[r], mpc.sanitize(many[r], b)) for r in range(50))
 
 
 def test_busy_speaker_delays_the_turn(corridor: tuple[FloorPlan, Route]) -> None:

@@ -187,14 +187,28 @@ class MPCPlanner:
         extra_act = self.random_actions[self.rng.integers(0, len(self.random_actions), n)]
         seqs = np.zeros((n, length), dtype=np.int64)
         at = np.clip(pos[None, :] + shift, lo, length - 1)
-        for r in range(n):
-            for k in np.nonzero(keep[r])[0].tolist():
-                if seqs[r, at[r, k]] == 0:
-                    seqs[r, at[r, k]] = acts[k]
-            if extra[r] and seqs[r, extra_at[r]] == 0:
-                seqs[r, extra_at[r]] = extra_act[r]
-            seqs[r] = self.sanitize(seqs[r], busy_steps)
-        return seqs
+        rows = np.arange(n)
+        for k in range(len(pos)):  # earlier instructions win a shared step
+            put = keep[:, k] & (seqs[rows, at[:, k]] == 0)
+            seqs[rows[put], at[put, k]] = acts[k]
+        put = extra & (seqs[rows, extra_at] == 0)
+        seqs[rows[put], extra_at[put]] = extra_act[put]
+        return self.sanitize_batch(seqs, busy_steps)
+
+    def sanitize_batch(self, seqs: np.ndarray, busy_steps: int) -> np.ndarray:
+        """:meth:`sanitize` of every row of ``seqs`` (``n x L``) at once."""
+        out = np.array(seqs, dtype=np.int64)
+        free_at = np.full(len(out), int(busy_steps))
+        for j in range(out.shape[1]):
+            col = out[:, j]
+            on = col > 0
+            if not on.any():
+                continue
+            blocked = on & (j < free_at)
+            out[blocked, j] = 0
+            start = on & ~blocked
+            free_at[start] = j + self.dur[col[start]]
+        return out
 
     def candidates(self, busy_steps: int, default: np.ndarray | None) -> np.ndarray:
         """``C x L`` sequences: the default policy's first (silence when there is none),
