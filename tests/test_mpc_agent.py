@@ -54,9 +54,10 @@ STRICT = RewardConfig(path_band_m=0.2, off_path_scale_m=0.2)
 """A reward that tells 0.5 m apart (the default 1.5 m band cannot: turning one step early
 or late would stay within it)."""
 SEARCH = MPCConfig(n_candidates=2048, p_instruction=0.14, default_margin=0.0, sampling="uniform")
-"""Uniform random shooting (the search itself, free of any default) with enough candidates (the toy model is cheap) that, at each of the first steps, some
-candidate starts "turn left" there and has no other turn within the horizon (about ten
-expected; p = 0.14 maximizes their number)."""
+"""Uniform random shooting (the search itself, free of any default) with enough candidates
+(the toy model is cheap) that, at each of the first steps, some candidate starts "turn
+left" there and has no other turn within the horizon (about ten expected; p = 0.14
+maximizes their number)."""
 
 
 @pytest.fixture(scope="module", autouse=True)
