@@ -154,3 +154,16 @@ def test_analyze_on_a_small_cohort(tmp_path: Path, capsys: pytest.CaptureFixture
     assert m["n_users"] == 3 and "reaction_s/all_turns" in m["tests"]
     code, _, err = run(capsys, "analyze", str(tmp_path / "nope"), "--out", str(tmp_path / "an2"))
     assert code == 2 and "no such dataset folder" in err
+
+
+def test_reproduce_refuses_bad_output_and_unknown_stages(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    f = tmp_path / "f.txt"
+    f.write_text("x")
+    code, _, err = run(capsys, "reproduce", "--quick", "--out", str(f))
+    assert code == 2 and "is a file" in err and "Traceback" not in err
+    code, _, err = run(
+        capsys, "reproduce", "--quick", "--out", str(tmp_path / "r"), "--stages", "nope"
+    )
+    assert code == 2 and "unknown stage(s) nope" in err and "Traceback" not in err

@@ -99,6 +99,49 @@ def _check_out_dir(out: Path) -> None:
         raise click.BadParameter(f"{out} is a file, not a folder", param_hint="--out")
 
 
+@cli.command()
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Folder of the run: one subfolder per stage, report.html, report.md, metrics.json.",
+)
+@click.option(
+    "--quick", is_flag=True, help="Small settings that finish in about 5 minutes (as in CI)."
+)
+@click.option(
+    "--stages",
+    default=None,
+    help="Comma-separated stages to run (default: all); finished stages are always reused.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of every stage.")
+@click.option(
+    "--workers", type=int, default=2, show_default=True, help="Worker processes per experiment."
+)
+def reproduce(out: Path, quick: bool, stages: str | None, seed: int, workers: int) -> None:
+    """Every experiment of the paper in one run, and one report against the paper.
+
+    Stages: the simulated cohort, the formative analysis (cohort, WeAllWalk), the
+    prediction benchmark (cohort, WeAllWalk, ETH/UCY), the adaptation experiment (cohort,
+    WeAllWalk) and the navigation evaluation, each into OUT/<stage>/. A rerun continues
+    an interrupted run: finished stages (their metrics.json and stage.json, for the same
+    config and code version) are reused. OUT/report.html has one section per figure of
+    the paper with the paper's number, the measured one and the gap; OUT/metrics.json
+    holds them (docs/reproduce.md). Stages whose shared data is absent are skipped, and
+    the report says so. The shared data is read from ../shared/data or
+    $PINGNAV_SHARED_DATA.
+    """
+    from pingnav.experiments.reproduce import ReproduceConfig, run_reproduce
+
+    _check_out_dir(out)
+    if workers < 1:
+        raise click.BadParameter("must be at least 1", param_hint="--workers")
+    cfg = ReproduceConfig(quick=quick, seed=seed, workers=workers, shared_data=_default_data())
+    names = None if stages is None else [x.strip() for x in stages.split(",") if x.strip()]
+    with _StageBars(unit="step") as tick:
+        run_reproduce(cfg, out, progress=tick, stages=names, log=click.echo)
+
+
 # ---------------------------------------------------------------------------- building
 @cli.group()
 def building() -> None:

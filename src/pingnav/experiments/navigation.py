@@ -244,9 +244,11 @@ def _compact_log(log: Any) -> dict[str, Any]:
 def train_models(
     cfg: NavigationConfig, progress: Callable[[str], None] | None = None
 ) -> dict[str, Any]:
-    """The person-agnostic model and the experts, from the cohort's estimated poses."""
+    """The person-agnostic model and the experts, from the cohort's estimated poses (the
+    cohort is generated once and cached, :func:`pingnav.cache.cached_cohort`)."""
     from pingnav.building.default import default_building
-    from pingnav.data.cohort import CohortConfig, generate_cohort
+    from pingnav.cache import cached_cohort
+    from pingnav.data.cohort import CohortConfig
     from pingnav.dynamics.base import make_model
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
@@ -258,7 +260,7 @@ def train_models(
         return out
     if progress:
         progress("cohort")
-    ds, _ = generate_cohort(
+    ds, _, _ = cached_cohort(
         CohortConfig(
             seed=cfg.cohort_seed,
             n_users=cfg.cohort_users,
