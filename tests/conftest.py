@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -30,3 +31,13 @@ def cmu_dir(shared_data: Path) -> Path:
     if not (d / "features.json").is_file():
         pytest.skip(f"{d}/features.json is absent from the shared data")
     return d
+
+
+@pytest.fixture(scope="session", autouse=True)
+def private_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Artifacts the tests cache (pingnav.cache) go to a temporary folder, not the user's
+    ~/.cache; tests that check the cache set PINGNAV_CACHE themselves."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("PINGNAV_CACHE", str(tmp_path_factory.mktemp("pingnav-cache")))
+    yield
+    mp.undo()

@@ -84,3 +84,33 @@ def test_demo_config_refuses_an_unknown_route() -> None:
 
     with pytest.raises(PingnavError, match="unknown route 'route9'"):
         DemoConfig(route="route9")
+
+
+def test_ctrl_c_leaves_nothing_half_written(tmp_path: Path) -> None:
+    """SIGINT (Ctrl-C) part-way: one line, exit code 130, no report, no cache entry."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    env = {**os.environ, "PINGNAV_CACHE": str(cache)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pingnav.cli", "demo", "--quick", "--out", str(out)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while not (cache / "cohort").is_dir() and time.monotonic() < deadline:
+        time.sleep(0.2)  # the cohort is being generated
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and err.strip().endswith("interrupted")
+    assert "Traceback" not in err
+    assert not (out / "report.html").exists() and not (out / "metrics.json").exists()
+    assert not list((cache / "cohort").glob("*/key.json"))  # nothing looks complete
+    assert not list((cache / "cohort").iterdir())  # and the partial build is gone
