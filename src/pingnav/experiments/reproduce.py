@@ -27,7 +27,8 @@ Stages (:data:`STAGES`, in order):
 Settings (:func:`stage_configs`; ``docs/reproduce.md`` gives the budget): the full run uses
 each experiment's own defaults except that the adaptation stages test
 :data:`FULL_ADAPTATION_TEST_USERS` users (every user still serves as an earlier user and
-expert), which keeps the full run within 45 minutes on two cores. The quick run (CI, about
+expert) and the navigation stage runs :data:`FULL_NAVIGATION_TRIALS` walkers instead of
+100, which keeps the full run within 45 minutes on two cores. The quick run (CI, about
 5 minutes) uses a cohort of :data:`QUICK_COHORT_USERS` users, each experiment's
 ``.quick()`` settings (the adaptation keeps the 20 s horizon of the paper's figure) and a
 small navigation run.
@@ -99,6 +100,7 @@ from pingnav.fsio import plain, write_json_atomic, write_text_atomic
 __all__ = [
     "FIGURES",
     "FULL_ADAPTATION_TEST_USERS",
+    "FULL_NAVIGATION_TRIALS",
     "PAPER",
     "QUICK_ADAPTATION_TEST_USERS",
     "QUICK_COHORT_USERS",
@@ -131,6 +133,10 @@ QUICK_ADAPTATION_TEST_USERS = 2
 FULL_ADAPTATION_TEST_USERS = 4
 """Test users (leave-one-out folds) of each adaptation stage in the full run, of 9: the
 experiment's default (every user) would take about 31 of the 45 minutes."""
+FULL_NAVIGATION_TRIALS = 24
+"""Walkers of the navigation stage in the full run. The evaluation's default, 100, took
+48 minutes on this machine (2 cores, about 27 s per walker and MPC policy), so the full
+reproduction runs 24; ``pingnav experiment navigation`` runs all 100."""
 QUICK_NAVIGATION = {
     "trials": 2,
     "model_updates": 50,
@@ -302,6 +308,8 @@ def _stages(cfg: ReproduceConfig) -> dict[str, _Stage]:
     nav = NavigationConfig(
         seed=cfg.seed, workers=cfg.workers, cohort_seed=cfg.seed, cohort_users=cohort.n_users
     )
+    if not cfg.quick:
+        nav = replace(nav, trials=FULL_NAVIGATION_TRIALS)
     if cfg.quick:
         q = QUICK_NAVIGATION
         nav = replace(
