@@ -1508,8 +1508,8 @@ def build_report(
         "",
         "## Stages",
         "",
-        "| stage | status | seconds | skipped because |",
-        "|---|---|---|---|",
+        "| stage | status | seconds | settings | skipped because |",
+        "|---|---|---|---|---|",
     ]
     md += [f"| {' | '.join(_md_cell(c) for c in r)} |" for r in stage_rows]
     for fid, title in FIGURES.items():
