@@ -89,7 +89,7 @@ def generate_cohort(
                 loc = Localizer(plan, sensor_cfg, np.random.default_rng(sl), start=start)
                 log = run_guided_walk(plan, route, walker, NavCogPolicy(), sensors, loc, cfg.walk)
                 wid = f"{uid}-w{k}-{name}"
-                walks.append(_walk_of(log, wid, uid, name))
+                walks.append(walk_from_log(log, wid, uid, name))
                 errors.append(float(log.metrics["localization_error_mean_m"]))
                 arrived += bool(log.arrived)
                 done += 1
@@ -127,7 +127,8 @@ def generate_cohort(
     return ds, metrics
 
 
-def _walk_of(log: WalkLog, wid: str, uid: str, route_id: str) -> Walk:
+def walk_from_log(log: WalkLog, wid: str, uid: str, route_id: str) -> Walk:
+    """A dataset :class:`~pingnav.data.schema.Walk` of a guided walk's log."""
     samples = samples_frame(log.t_s, log.true, log.est, wid)
     events = [(e.onset_s, e.end_s, e.instruction) for e in log.events]
     return Walk(wid, uid, route_id, samples, instructions_frame(events, wid))

@@ -49,6 +49,8 @@ from pingnav.fsio import plain, write_json_atomic, write_with
 from pingnav.planning.mpc import MPCConfig
 
 Progress = Callable[[str, int, int], None]
+UNITS = ("in_mean", "in_std", "out_mean", "out_std")
+"""The experts scheme's standardization arrays, in the order of ``models["units"]``."""
 
 
 class DemoError(PingnavError):
@@ -105,7 +107,8 @@ def pretrained_experts(
     from pingnav.dynamics.base import load_model, save_model
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
-    from pingnav.personalization.schemes import SchemeConfig, make_scheme, train_experts
+    from pingnav.experiments.navigation import expert_models
+    from pingnav.personalization.schemes import SchemeConfig
 
     def tick(stage: str) -> Callable[[int, int], None] | None:
         return None if progress is None else (lambda d, n: progress(stage, d, n))
@@ -116,19 +119,11 @@ def pretrained_experts(
 
     def build(folder: Path) -> None:
         ts = build_transitions(ds, spec, default_building(), pose="est")
-        experts, names = train_experts(ts, sc_cfg, progress=tick("experts"))
-        for i, m in enumerate(experts):
+        models = expert_models(ts, sc_cfg, progress=tick("experts"))
+        for i, m in enumerate(models["experts"]):
             save_model(m, folder / f"expert_{i}.npz")
-        units = make_scheme("experts", spec, sc_cfg)
-        units.set_units(ts)
-        np.savez(
-            folder / "units.npz",
-            in_mean=units.in_mean,
-            in_std=units.in_std,
-            out_mean=units.out_mean,
-            out_std=units.out_std,
-        )
-        write_json_atomic(folder / "experts.json", {"names": names})
+        np.savez(folder / "units.npz", **dict(zip(UNITS, models["units"], strict=True)))
+        write_json_atomic(folder / "experts.json", {"names": models["expert_names"]})
 
     folder, experts_reused = cached_dir(
         "experts", {"cohort": cfg.cohort, "scheme": sc_cfg}, build, fresh=fresh
@@ -136,7 +131,7 @@ def pretrained_experts(
     names = json.loads((folder / "experts.json").read_text(encoding="utf-8"))["names"]
     experts = [load_model(folder / f"expert_{i}.npz", spec) for i in range(len(names))]
     with np.load(folder / "units.npz") as u:
-        units_t = (u["in_mean"], u["in_std"], u["out_mean"], u["out_std"])
+        units_t = tuple(u[k] for k in UNITS)
     models = {"spec": spec, "experts": experts, "expert_names": names, "units": units_t}
     return models, {"cohort": cohort_reused, "experts": experts_reused}
 
@@ -215,18 +210,18 @@ def adaptation_curve(
     """The experts model's prediction error on ``test_log`` (a walk of the same user it
     never learned from) before and after each of ``batches`` (the online updates)."""
     from pingnav.building.default import default_building
-    from pingnav.data.cohort import _walk_of
+    from pingnav.data.cohort import walk_from_log
     from pingnav.data.schema import Dataset, UserInfo, resample
     from pingnav.dynamics.evaluate import make_windows, window_errors
     from pingnav.dynamics.spec import SurroundingsEncoder
     from pingnav.dynamics.transitions import build_transitions
-    from pingnav.experiments.navigation import _fresh_experts
+    from pingnav.experiments.navigation import fresh_experts
 
     plan = default_building()
     spec = models["spec"]
     raw = Dataset(
         name="demo-user",
-        walks=[_walk_of(test_log, "new-navcog", "new", cfg.route)],
+        walks=[walk_from_log(test_log, "new-navcog", "new", cfg.route)],
         users={"new": UserInfo("new")},
         map_kind="embedded",
         map_spec="default",
@@ -239,7 +234,7 @@ def adaptation_curve(
         h: make_windows(ts, hist, round(h / spec.dt_s), round(1.0 / spec.dt_s))
         for h in cfg.horizons_s
     }
-    scheme = _fresh_experts(models)
+    scheme = fresh_experts(models)
     out: dict[str, Any] = {
         "minutes": [],
         "epe_m": {str(h): [] for h in cfg.horizons_s},

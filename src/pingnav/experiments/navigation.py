@@ -154,7 +154,7 @@ def guided_walk(
         )
     else:
         agent = PINGAgent(
-            _fresh_experts(models),
+            fresh_experts(models),
             AgentConfig(mode="ping", mpc=cfg.mpc),
             np.random.default_rng(s_agent),
         )
@@ -190,7 +190,8 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
     }
 
 
-def _fresh_experts(models: dict[str, Any]) -> Any:
+def fresh_experts(models: dict[str, Any]) -> Any:
+    """A new experts scheme over the pretrained experts of ``models`` (not yet adapted)."""
     from pingnav.personalization.schemes import SchemeConfig, make_scheme
 
     sc = make_scheme("experts", models["spec"], SchemeConfig())
@@ -252,7 +253,7 @@ def train_models(
     from pingnav.dynamics.base import make_model
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
-    from pingnav.personalization.schemes import SchemeConfig, make_scheme, train_experts
+    from pingnav.personalization.schemes import SchemeConfig
 
     out: dict[str, Any] = {}
     needs = set(cfg.policies) - {"navcog"}
@@ -283,15 +284,26 @@ def train_models(
         if progress:
             progress("experts")
         sc_cfg = replace(SchemeConfig(), expert_updates=cfg.model_updates, seed=cfg.seed)
-        experts, names = train_experts(ts, sc_cfg)
-        units = make_scheme("experts", spec, sc_cfg)
-        units.set_units(ts)
-        out.update(
-            experts=experts,
-            expert_names=names,
-            units=(units.in_mean, units.in_std, units.out_mean, units.out_std),
-        )
+        out.update(expert_models(ts, sc_cfg))
     return out
+
+
+def expert_models(
+    ts: Any, config: Any, progress: Callable[[int, int], None] | None = None
+) -> dict[str, Any]:
+    """The experts pretrained on ``ts`` (one per earlier user, or cluster) and the units
+    (standardization) of the experts scheme: the ``experts``, ``expert_names`` and
+    ``units`` entries of the models :func:`fresh_experts` builds a scheme from."""
+    from pingnav.personalization.schemes import make_scheme, train_experts
+
+    experts, names = train_experts(ts, config, progress=progress)
+    units = make_scheme("experts", ts.spec, config)
+    units.set_units(ts)
+    return {
+        "experts": experts,
+        "expert_names": names,
+        "units": (units.in_mean, units.in_std, units.out_mean, units.out_std),
+    }
 
 
 # ---------------------------------------------------------------------------- experiment
