@@ -1009,6 +1009,14 @@ def _rows_mpcres(ms: dict[str, Any]) -> list[dict[str, Any]]:
 _FORMATIVE = {"formative": "simulated cohort", "formative_weallwalk": "WeAllWalk (WC)"}
 
 
+def _formative_runs(ms: dict[str, Any]) -> Iterator[tuple[str, str, dict[str, Any]]]:
+    """``(stage, data description, metrics)`` of each formative stage that has metrics."""
+    for st, d in _FORMATIVE.items():
+        m = ms.get(st)
+        if m is not None:
+            yield st, d, m
+
+
 def _test(m: dict[str, Any], key: str) -> tuple[Any, str]:
     t = _get(m, "tests", key) or {}
     return t.get("p"), t.get("summary") or t.get("reason") or ""
@@ -1050,10 +1058,7 @@ def _profile_stats(m: dict[str, Any]) -> dict[str, dict[str, float]]:
 
 def _rows_turnssupp(ms: dict[str, Any]) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
-    for st, d in _FORMATIVE.items():
-        m = ms.get(st)
-        if m is None:
-            continue
+    for st, d, m in _formative_runs(ms):
         rows.append(_row(f"{d}: users", "count", PAPER["n_users"], m.get("n_users"), st))
         rows.append(
             _row(
@@ -1153,10 +1158,7 @@ def _rows_varturns(ms: dict[str, Any]) -> list[dict[str, Any]]:
             "paper: p = .003",
         ),
     ]
-    for st, d in _FORMATIVE.items():
-        m = ms.get(st)
-        if m is None:
-            continue
+    for st, d, m in _formative_runs(ms):
         for key, what, pk, pnote in spec:
             p, summary = _test(m, key)
             rows.append(
@@ -1192,10 +1194,7 @@ def _rows_varturns(ms: dict[str, Any]) -> list[dict[str, Any]]:
 
 def _rows_timing(ms: dict[str, Any]) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
-    for st, d in _FORMATIVE.items():
-        m = ms.get(st)
-        if m is None:
-            continue
+    for st, d, m in _formative_runs(ms):
         ov = m.get("overall", {})
         for meas, (pm, psd) in {
             "reaction_s": ("reaction_s", "reaction_sd_s"),
@@ -1244,10 +1243,7 @@ def _rows_timing(ms: dict[str, Any]) -> list[dict[str, Any]]:
 def _rows_distturns(ms: dict[str, Any]) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     note = "estimate (see the text above)"
-    for st, d in _FORMATIVE.items():
-        m = ms.get(st)
-        if m is None:
-            continue
+    for st, d, m in _formative_runs(ms):
         prof = _profile_stats(m)
         for what, k in (("initial reaction", "reaction_m"), ("whole turn", "whole_turn_m")):
             v = [r[k] for r in prof.values() if k in r]
