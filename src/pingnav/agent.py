@@ -28,6 +28,7 @@ three, for ablations.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,10 +38,11 @@ import numpy as np
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route
 from pingnav.dynamics.base import DynamicsModel
-from pingnav.dynamics.rollout import History, rollout_from, warm_start
+from pingnav.dynamics.rollout import Cursor, History
 from pingnav.dynamics.spec import SurroundingsEncoder
 from pingnav.dynamics.transitions import make_segment
 from pingnav.mdp.actions import ENCODING_SIZE, Instruction
+from pingnav.mdp.guidance import Observation, SpeechChannel
 from pingnav.mdp.reward import RewardConfig, RouteReward
 from pingnav.mdp.state import Pose
 from pingnav.mdp.vocabulary import (
@@ -52,7 +54,7 @@ from pingnav.mdp.vocabulary import (
     next_floor,
     realize,
 )
-from pingnav.planning.base import Observation
+from pingnav.planning.batch import StepHandle, Steps, drive, prepare, step_once, warm_start_steps
 from pingnav.planning.mpc import MPCConfig, MPCPlanner
 from pingnav.planning.navcog import NavCogPolicy
 
@@ -166,6 +168,11 @@ class PINGAgent:
 
     def act(self, obs: Observation) -> list[Instruction]:
         """Instructions to start now (called at every simulation tick)."""
+        return drive(self.act_steps(obs))
+
+    def act_steps(self, obs: Observation) -> Steps[list[Instruction]]:
+        """:meth:`act` as requests for its model (:mod:`pingnav.planning.batch`), so that
+        the agents of many walks can decide together."""
         rules = self.navcog.act(obs)
         if self.navcog.route is not self._route_seen:  # NavCog re-planned the route (A*)
             self._route_seen = self.navcog.route
@@ -200,7 +207,7 @@ class PINGAgent:
                 self._log((e.x, e.y, e.heading_rad, e.floor), own)
             return vib + own
         pending = None if self._pending is None else self._pending[0]
-        decision = self._decide(obs, [pending] if pending is not None else [])
+        decision = yield from self._decide(obs, [pending] if pending is not None else [])
         if (
             decision is not None
             and pending is not None
@@ -268,7 +275,7 @@ class PINGAgent:
             }
         )
 
-    def _decide(self, obs: Observation, rules: list[Instruction]) -> Instruction | None:
+    def _decide(self, obs: Observation, rules: list[Instruction]) -> Steps[Instruction | None]:
         assert self.model is not None and self._planner is not None
         h = self.config.history_steps
         e = obs.estimate
@@ -297,17 +304,25 @@ class PINGAgent:
         )
         if busy > 0:  # speech is playing: silence is the only action, nothing to plan
             return None
-        cur = warm_start(
-            self.model,
-            History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None),
-            self._enc,
+        t0 = time.perf_counter()
+        handle = prepare(self.model)
+        cur = yield from warm_start_steps(
+            handle, History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None), self._enc
         )
-        default = self._navcog_sequence(obs, cur, rules)
+        default = yield from self._navcog_sequence(obs, cur, rules, handle)
         if not default.any() and not self.config.plan_when_default_silent:
             return None
-        d = self._planner.decide(cur, busy_steps=busy, default=default)
+        d = yield from self._planner.decide_steps(
+            cur, busy_steps=busy, default=default, handle=handle
+        )
         self.decisions.append(
-            {"t_s": obs.t_s, "action": d.action, "return": d.best_return, **d.seconds}
+            {
+                "t_s": obs.t_s,
+                "action": d.action,
+                "return": d.best_return,
+                "rows": d.rows,
+                "total": time.perf_counter() - t0,
+            }
         )
         if d.action == 0:
             return None
@@ -322,46 +337,35 @@ class PINGAgent:
             floor=next_floor(self._reward.route, e.floor, s_m),
         )
 
-    def _navcog_sequence(self, obs: Observation, cur: Any, rules: list[Instruction]) -> np.ndarray:
+    def _navcog_sequence(
+        self, obs: Observation, cur: Cursor, rules: list[Instruction], handle: StepHandle
+    ) -> Steps[np.ndarray]:
         """What NavCog's rules would say along the model's prediction of the walker under
-        them (the default policy's sequence, closed loop): a copy of the rule policy is fed
-        the predicted poses as estimates, every decision step."""
-        import copy
-
-        assert self.model is not None
+        them (the default policy's sequence, closed loop): a fork of the rule policy is
+        fed the predicted poses as estimates, every decision step, and speaks through a
+        speech channel of its own that starts where the real one is."""
         n = self.config.mpc.horizon_steps
         dt = self.config.dt_s
-        nav = self.navcog
-        memo: dict[int, Any] = {id(self._plan): self._plan}
-        for k in ("_graph", "_route", "_goal"):
-            v = getattr(nav, k, None)
-            if v is not None:
-                memo[id(v)] = v
-        twin = copy.deepcopy(nav, memo)
+        twin = self.navcog.fork()
         seq = np.zeros(n, dtype=np.int64)
         first = _first_spoken(rules)
         seq[0] = nearest_index(first)
-        speech_end = obs.speech_ends_s if obs.speaking else -math.inf
+        speech = SpeechChannel(queue=False)
+        speech.ends_s = obs.speech_ends_s if obs.speaking else -math.inf
         if first is not None:
-            speech_end = max(speech_end, obs.t_s) + first.duration_s()
+            speech.ends_s = max(speech.ends_s, obs.t_s) + first.duration_s()
         c = cur
-        floor = np.array([obs.estimate.floor])
+        floor = int(obs.estimate.floor)
         for j in range(1, n):
-            pred = rollout_from(self.model, c, self.vocab[seq[j - 1 : j]][None], None)
-            x, y, a = pred.pose[0, -1]
-            t = obs.t_s + j * dt
-            est = Pose(float(x), float(y), float(a), int(obs.estimate.floor))
-            said = twin.act(Observation(t, est, t < speech_end, speech_end))
-            sp = _first_spoken(said)
-            if sp is not None and t >= speech_end:
-                seq[j] = nearest_index(sp)
-                speech_end = t + sp.duration_s()
-            feats = (
-                self._enc(np.array([x]), np.array([y]), np.array([a]), floor)
-                if self._enc is not None
-                else np.zeros((1, 0), np.float32)
+            c = yield from step_once(
+                handle, c, self.vocab[seq[j - 1 : j]], self._enc, features=j < n - 1
             )
-            c = pred.cursor(floor, feats)
+            x, y, a = c.pose[0]
+            t = obs.t_s + j * dt
+            said = twin.act(speech.observe(t, Pose(float(x), float(y), float(a), floor)))
+            sp = _first_spoken(said)
+            if sp is not None and speech.offer(t, [sp])[0]:
+                seq[j] = nearest_index(sp)
         return seq
 
     def _reward_fn(

@@ -123,13 +123,22 @@ def warm_start(model: DynamicsModel, h: History, features_fn: FeaturesFn | None 
             f"model {model.name!r} takes {nf} surroundings features, "
             f"the history has {feats.shape[-1]}"
         )
+    inputs, beta = warm_inputs(model, h, steps, feats)
+    state = model.warmup(inputs)
+    return Cursor(state, steps[:, -1], h.pose[:, -1].copy(), beta, h.floor, feats[:, -1])
+
+
+def warm_inputs(
+    model: DynamicsModel, h: History, steps: np.ndarray, feats: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The teacher-forced inputs ``B x (H-1) x D`` (float32) of a warm-up on ``h``
+    (its ``steps`` and surroundings ``feats``) and the velocity direction at its end."""
     inputs = np.concatenate([steps[:, :-1], h.actions[:, 1:], feats[:, 1:-1]], axis=-1)
-    state = model.warmup(inputs.astype(np.float32))
-    dt = model.spec.dt_s
-    beta = h.beta0 + dt * steps[..., 1].sum(axis=1) if model.space == "reparam" else None
-    if beta is None:  # velocity space: the direction of the last moving step
+    if model.space == "reparam":
+        beta = h.beta0 + model.spec.dt_s * steps[..., 1].sum(axis=1)
+    else:  # velocity space: the direction of the last moving step
         beta = _last_direction(h.pose, h.beta0)
-    return Cursor(state, steps[:, -1], h.pose[:, -1].copy(), wrap(beta), h.floor, feats[:, -1])
+    return inputs.astype(np.float32), wrap(beta)
 
 
 def rollout_from(
@@ -147,7 +156,6 @@ def rollout_from(
         raise ModelError(
             f"planned instructions must be B x N x {ENCODING_SIZE} with B = {len(cur.pose)}"
         )
-    dt = model.spec.dt_s
     pose = np.zeros((b, n + 1, 3))
     pose[:, 0] = cur.pose
     steps = np.zeros((b, n, STEP_SIZE))
@@ -166,15 +174,7 @@ def rollout_from(
         inp = _step_inputs(prev, planned[:, j], feat)
         out, st = model.step(inp, st)
         t_model += time.perf_counter() - t0
-        if model.space == "reparam":
-            beta = beta + out[:, 1] * dt
-            d = np.maximum(out[:, 0], 0.0) * dt
-            x = x + d * np.cos(beta)
-            y = y + d * np.sin(beta)
-        else:
-            x = x + out[:, 0] * dt
-            y = y + out[:, 1] * dt
-        a = wrap(a + out[:, 2] * dt)
+        x, y, a, beta = integrate_step(model, out, x, y, a, beta)
         pose[:, j + 1, 0], pose[:, j + 1, 1], pose[:, j + 1, 2] = x, y, a
         steps[:, j] = out
         prev = out
@@ -182,6 +182,28 @@ def rollout_from(
         timer["features"] = timer.get("features", 0.0) + t_feat
         timer["model"] = timer.get("model", 0.0) + t_model
     return Prediction(pose, steps, st, beta if model.space == "reparam" else None)
+
+
+def integrate_step(
+    model: DynamicsModel,
+    out: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    a: np.ndarray,
+    beta: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The next poses ``(x, y, heading, beta)`` from predicted steps ``out`` (``B x 3`` in
+    the model's space; ``beta`` is carried in the reparameterized space only)."""
+    dt = model.spec.dt_s
+    if model.space == "reparam":
+        beta = beta + out[:, 1] * dt
+        d = np.maximum(out[:, 0], 0.0) * dt
+        x = x + d * np.cos(beta)
+        y = y + d * np.sin(beta)
+    else:
+        x = x + out[:, 0] * dt
+        y = y + out[:, 1] * dt
+    return x, y, wrap(a + out[:, 2] * dt), beta
 
 
 def rollout(

@@ -1,6 +1,7 @@
 """A Gymnasium environment: guide a simulated blind walker along a route with instructions.
 
-The loop is that of :func:`pingnav.simulation.run_guided_walk`: the walker
+The walk is the engine's (:class:`pingnav.engine.walk.GuidedWalk`, whose speech channel
+drops rather than queues here): the walker
 (:class:`~pingnav.walkers.walker.Walker`) moves every ``dt_s`` (0.1 s), hearing the
 instruction that starts at the beginning of the step; every ``localizer_period_s``
 (0.5 s) the phone's sensors (:class:`~pingnav.sensing.phone.PhoneSensors`) are read and
@@ -87,6 +88,7 @@ from pingnav.building.default import ROUTES, default_building
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route, plan_route, wrap_angle
 from pingnav.dynamics.spec import FeatureSpec, SurroundingsEncoder
+from pingnav.engine.walk import GuidedWalk, WalkConfig, WalkLog
 from pingnav.mdp.actions import Instruction, InstructionType
 from pingnav.mdp.reward import RewardConfig, RouteReward, next_waypoint_index
 from pingnav.mdp.state import Pose
@@ -94,7 +96,6 @@ from pingnav.mdp.vocabulary import PLANNER_VOCABULARY, instruction_of, next_floo
 from pingnav.planning.base import RouteTracker, TrackPoint
 from pingnav.sensing.particle_filter import Localizer
 from pingnav.sensing.phone import PhoneSensors, SensorConfig
-from pingnav.simulation import InstructionEvent, WalkConfig, WalkLog, walk_metrics
 from pingnav.walkers.profile import WalkerProfile, sample_profile
 from pingnav.walkers.walker import Walker, shared_rasters
 
@@ -254,11 +255,37 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
         )
         self.route_name: str = self._fixed_name or ("custom" if self._fixed_route else "")
         self.profile: WalkerProfile | None = None
-        self.walker: Walker | None = None
-        self.sensors: PhoneSensors | None = None
-        self.localizer: Any = None
-        """The localizer of the episode (anything with ``update(frame) -> Pose``)."""
+        self._walk: GuidedWalk | None = None
         self._ready = False
+
+    # ------------------------------------------------------------------ the walk
+    @property
+    def _w(self) -> GuidedWalk:
+        if self._walk is None:
+            raise RuntimeError("call reset() first")
+        return self._walk
+
+    @property
+    def walker(self) -> Walker | None:
+        """The walker of the episode (None before the first reset)."""
+        return None if self._walk is None else self._walk.walker  # type: ignore[return-value]
+
+    @property
+    def sensors(self) -> PhoneSensors | None:
+        """The phone's sensors of the episode."""
+        return None if self._walk is None else self._walk.sensors  # type: ignore[return-value]
+
+    @property
+    def localizer(self) -> Any:
+        """The localizer of the episode (anything with ``update(frame) -> Pose``; may be
+        replaced between steps)."""
+        return None if self._walk is None else self._walk.localizer
+
+    @localizer.setter
+    def localizer(self, value: Any) -> None:
+        if self._walk is None:
+            raise RuntimeError("call reset() before replacing the localizer")
+        self._walk.localizer = value
 
     # ------------------------------------------------------------------ routes
     def _check_name(self, name: str) -> str:
@@ -322,16 +349,26 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
         x, y, floor, heading = route.pose_at(0.0)
         start = Pose(x, y, heading, floor)
         self.route, self.route_name, self.profile = route, name, profile
-        self.walker = Walker(
+        walker = Walker(
             self.plan, profile, start, np.random.default_rng(s_walker), rasters=self._rasters
         )
-        self.sensors = PhoneSensors(self.plan, self.sensor_config, np.random.default_rng(s_sensors))
-        self.localizer = Localizer(
+        sensors = PhoneSensors(self.plan, self.sensor_config, np.random.default_rng(s_sensors))
+        localizer = Localizer(
             self.plan,
             self.sensor_config,
             np.random.default_rng(s_loc),
             n_particles=self.n_particles,
             start=start,
+        )
+        self._walk = GuidedWalk(
+            self.plan,
+            route,
+            walker,
+            sensors,
+            localizer,
+            None,
+            self.walk_config,
+            queue_speech=False,
         )
         self._reward = self._reward_of(route)
         self._tracker = RouteTracker(route, self.plan)
@@ -339,23 +376,13 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
         self._origin = (float(route.points[0][0]), float(route.points[0][1]))
         self._length = max(float(route.length_m), 1e-9)
         self._wp_at = np.array([w.at_m for w in route.waypoints], dtype=float)
-        # the walk's state
-        self._i = 0
-        self._t = 0.0
-        self._speech_end = -math.inf
         self._last_instruction_t = 0.0
         self._next_wp = 0
-        self._arrived = False
-        self._events: list[InstructionEvent] = []
-        pose = self.walker.pose
-        self._pose = pose
-        self._estimate: Pose = self.localizer.update(self.sensors.read(0.0, pose, 0.0))
-        self._log_t: list[float] = [0.0]
-        self._log_true: list[tuple[float, float, float, int]] = [_row(pose)]
-        self._log_est: list[tuple[float, float, float, int]] = [_row(self._estimate)]
-        self._tp = self._tracker.update(self._estimate)
-        self._true_tp = self._true_tracker.update(pose)
-        self._arrived = self._at_goal(pose)
+        walk = self._w
+        walk.record()
+        walk.arrived = walk.at_goal(walk.pose)
+        self._tp = self._tracker.update(walk.estimate)
+        self._true_tp = self._true_tracker.update(walk.pose)
         self._ready = True
         info = self._info(
             started=None, action=None, dropped=False, reward=0.0, reached=False, path=math.nan
@@ -371,36 +398,18 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
         a = int(action)
         if not self.action_space.contains(np.int64(a)):
             raise ValueError(f"action {action!r} is not in {self.action_space}")
-        t = self._t
+        walk = self._w
+        t = walk.t_s
         asked = instruction_of(a)
-        started: Instruction | None = None
-        dropped = False
-        if asked.type is not InstructionType.NONE:
-            if t >= self._speech_end:
-                started = self._realize(asked)
-                self._speech_end = t + started.duration_s()
-                self._events.append(InstructionEvent(t, self._speech_end, started))
-                self._last_instruction_t = t
-            else:
-                dropped = True
-        dt = self.walk_config.dt_s
-        pose = self._pose
-        for k in range(self._n_sub):
-            if self._arrived:
-                break
-            pose = self.walker.step(dt, [started] if (k == 0 and started is not None) else None)
-            self._i += 1
-            t = self._i * dt
-            if self._i % self._loc_every == 0:
-                frame = self.sensors.read(t, pose, self.walker.distance_m)
-                self._estimate = self.localizer.update(frame)
-            self._log_t.append(t)
-            self._log_true.append(_row(pose))
-            self._log_est.append(_row(self._estimate))
-            self._arrived = self._at_goal(pose)
-        self._t = t
-        self._pose = pose
-        self._tp = self._tracker.update(self._estimate)
+        offered = [] if asked.type is InstructionType.NONE else [self._realize(asked)]
+        events, drops = walk.advance_for(self._n_sub, offered)
+        started: Instruction | None = events[0].instruction if events else None
+        dropped = bool(drops)
+        if started is not None:
+            self._last_instruction_t = t
+        t = walk.t_s
+        pose = walk.pose
+        self._tp = self._tracker.update(walk.estimate)
         self._true_tp = self._true_tracker.update(pose)
         k0 = self._next_wp
         reward, k = self._reward.step(pose.x, pose.y, pose.heading_rad, pose.floor, k0)
@@ -412,7 +421,7 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
             k = max(k, behind)
         self._next_wp = k
         path = float(self._reward.path_distance(pose.x, pose.y, pose.floor))
-        terminated = self._arrived
+        terminated = walk.arrived
         truncated = (not terminated) and t >= self.max_time_s - 1e-9
         info = self._info(
             started=started, action=a, dropped=dropped, reward=reward, reached=reached, path=path
@@ -434,13 +443,13 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
         return realize(
             ins,
             to_leg_end_m=float(tp.to_leg_end_m) if fill else None,
-            floor=next_floor(self.route, self._estimate.floor, tp.s_m),
+            floor=next_floor(self.route, self._w.estimate.floor, tp.s_m),
         )
 
     def _observe(self) -> np.ndarray:
-        e = self._estimate
+        e = self._w.estimate
         tp: TrackPoint = self._tp
-        t = self._t
+        t = self._w.t_s
         route = self.route
         obs = np.zeros(OBS_SIZE, dtype=np.float32)
         obs[0] = e.x - self._origin[0]
@@ -465,9 +474,10 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
                 obs[9], obs[10] = 1.0, 0.0
         else:  # pragma: no cover - planned routes always have the destination waypoint
             obs[9] = 1.0
-        speaking = t < self._speech_end
+        speech_end = self._w.speech.ends_s
+        speaking = t < speech_end
         obs[11] = 1.0 if speaking else 0.0
-        obs[12] = (self._speech_end - t) if speaking else 0.0
+        obs[12] = (speech_end - t) if speaking else 0.0
         obs[13] = t - self._last_instruction_t
         bins = self._encoder(
             np.array([e.x]), np.array([e.y]), np.array([e.heading_rad]), int(e.floor)
@@ -486,11 +496,11 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
         reached: bool,
         path: float,
     ) -> dict[str, Any]:
-        p, e = self._pose, self._estimate
+        p, e = self._w.pose, self._w.estimate
         if math.isnan(path):
             path = float(self._reward.path_distance(p.x, p.y, p.floor))
         return {
-            "t_s": self._t,
+            "t_s": self._w.t_s,
             "true_pose": _row(p),
             "estimate": _row(e),
             "action": action,
@@ -501,7 +511,7 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
             "reward_path_distance_m": path,
             "reward_waypoint_reached": bool(reached),
             "next_waypoint": int(self._next_wp),
-            "arrived": bool(self._arrived),
+            "arrived": bool(self._w.arrived),
             "progress_m": float(self._true_tp.s_m),
             "progress": min(max(self._true_tp.s_m / self._length, 0.0), 1.0),
             "est_progress_m": float(self._tp.s_m),
@@ -515,17 +525,7 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
         if not self._ready:
             raise RuntimeError("call reset() before walker_log()")
         assert self.walker is not None
-        log = WalkLog(
-            t_s=np.array(self._log_t, dtype=float),
-            true=np.array(self._log_true, dtype=float).reshape(-1, 4),
-            est=np.array(self._log_est, dtype=float).reshape(-1, 4),
-            events=list(self._events),
-            arrived=self._arrived,
-            route=self.route,
-            policy="agent",
-        )
-        log.metrics = walk_metrics(self.plan, log, self.walker)
-        return log
+        return self._w.log()
 
 
 def _row(p: Pose) -> tuple[float, float, float, int]:

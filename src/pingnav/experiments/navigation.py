@@ -78,6 +78,9 @@ class NavigationConfig:
     """Root seed of the trials."""
     workers: int = 2
     """Trials run in parallel processes."""
+    batch: bool = True
+    """Step each process's walks in lockstep, their planners deciding together
+    (:mod:`pingnav.engine.batch`); False: one walk after the other (the reference)."""
 
     def __post_init__(self) -> None:
         bad = [p for p in self.policies if p not in POLICIES]
@@ -109,7 +112,7 @@ def trial_profile(cfg: NavigationConfig, index: int) -> Any:
     return sample_profile(np.random.default_rng(s_profile), wide=cfg.wide)
 
 
-def guided_walk(
+def new_walk(
     index: int,
     policy: str,
     cfg: NavigationConfig,
@@ -119,17 +122,17 @@ def guided_walk(
     profile: Any = None,
 ) -> tuple[Any, Any]:
     """Walker ``index`` of the population (its seeds from ``cfg.seed`` and ``index``, the
-    same for every policy) on ``route_name``, guided by ``policy``; returns the
-    :class:`~pingnav.simulation.WalkLog` and the policy object. ``profile`` overrides the
-    sampled walker profile."""
+    same for every policy) on ``route_name``, guided by ``policy``, ready to walk: the
+    :class:`~pingnav.engine.walk.GuidedWalk` and the policy object. ``profile``
+    overrides the sampled walker profile."""
     from pingnav.agent import AgentConfig, PINGAgent
     from pingnav.building.default import ROUTES, default_building
     from pingnav.building.route import plan_route
+    from pingnav.engine.walk import GuidedWalk, WalkConfig
     from pingnav.mdp.state import Pose
     from pingnav.planning.navcog import NavCogPolicy
     from pingnav.sensing.particle_filter import Localizer
     from pingnav.sensing.phone import PhoneSensors, SensorConfig
-    from pingnav.simulation import WalkConfig, run_guided_walk
     from pingnav.walkers.walker import Walker
 
     plan = default_building()
@@ -158,10 +161,38 @@ def guided_walk(
             AgentConfig(mode="ping", mpc=cfg.mpc),
             np.random.default_rng(s_agent),
         )
-    log = run_guided_walk(
-        plan, route, walker, agent, sensors, loc, WalkConfig(max_time_s=cfg.max_time_s)
+    walk = GuidedWalk(
+        plan, route, walker, sensors, loc, agent, WalkConfig(max_time_s=cfg.max_time_s)
     )
-    return log, agent
+    return walk, agent
+
+
+def guided_walk(*args: Any, **kw: Any) -> tuple[Any, Any]:
+    """:func:`new_walk` (same arguments) walked to its end: the
+    :class:`~pingnav.simulation.WalkLog` and the policy object."""
+    walk, agent = new_walk(*args, **kw)
+    return walk.run(), agent
+
+
+def _trial_row(index: int, policy: str, log: Any, agent: Any, wall_s: float) -> dict[str, Any]:
+    """The result row of one trial (its metrics, decisions, updates, compact log)."""
+    from pingnav.building.default import default_building
+
+    m = trial_metrics(log, default_building())
+    dec = [d["total"] for d in getattr(agent, "decisions", [])]
+    ups = getattr(agent, "updates", [])
+    return {
+        "trial": index,
+        "policy": policy,
+        "route": ROUTE_NAMES[index % len(ROUTE_NAMES)],
+        **m,
+        "decision_ms_median": float(np.median(dec) * 1000.0) if dec else None,
+        "n_decisions": len(dec),
+        "n_updates": len(ups),
+        "rejected_updates": sum(not u["accepted"] for u in ups),
+        "wall_s": round(wall_s, 2),
+        "_log": _compact_log(log),
+    }
 
 
 def run_trial(task: TrialTask) -> dict[str, Any]:
@@ -169,25 +200,36 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
     route_name = ROUTE_NAMES[task.index % len(ROUTE_NAMES)]
     t0 = time.perf_counter()
     log, agent = guided_walk(task.index, task.policy, task.config, task.models, route_name)
-    wall = time.perf_counter() - t0
-    from pingnav.building.default import default_building
+    return _trial_row(task.index, task.policy, log, agent, time.perf_counter() - t0)
 
-    plan = default_building()
-    m = trial_metrics(log, plan)
-    dec = [d["total"] for d in getattr(agent, "decisions", [])]
-    ups = getattr(agent, "updates", [])
-    return {
-        "trial": task.index,
-        "policy": task.policy,
-        "route": route_name,
-        **m,
-        "decision_ms_median": float(np.median(dec) * 1000.0) if dec else None,
-        "n_decisions": len(dec),
-        "n_updates": len(ups),
-        "rejected_updates": sum(not u["accepted"] for u in ups),
-        "wall_s": round(wall, 2),
-        "_log": _compact_log(log),
-    }
+
+@dataclass
+class BatchTask:
+    """Trials ``(index, policy)`` walked together in lockstep."""
+
+    trials: list[tuple[int, str]]
+    config: NavigationConfig
+    models: dict[str, Any]
+
+
+def run_batch(task: BatchTask) -> list[dict[str, Any]]:
+    """The trials of ``task`` in lockstep (:func:`pingnav.engine.batch.run_lockstep`),
+    the planners' model calls served together (:func:`pingnav.planning.batch.execute`);
+    each row's ``wall_s`` is the batch's wall time shared out over its trials."""
+    from pingnav.engine.batch import run_lockstep
+    from pingnav.planning.batch import execute
+
+    t0 = time.perf_counter()
+    built = [
+        new_walk(i, p, task.config, task.models, ROUTE_NAMES[i % len(ROUTE_NAMES)])
+        for i, p in task.trials
+    ]
+    logs = run_lockstep([w for w, _ in built], execute)
+    wall = (time.perf_counter() - t0) / max(len(built), 1)
+    return [
+        _trial_row(i, p, log, agent, wall)
+        for (i, p), log, (_, agent) in zip(task.trials, logs, built, strict=True)
+    ]
 
 
 def fresh_experts(models: dict[str, Any]) -> Any:
@@ -316,13 +358,17 @@ def run_navigation(
 ) -> dict[str, Any]:
     t0 = time.perf_counter()
     models = train_models(cfg, None if progress is None else (lambda s: progress(s, 0, 1)))
-    tasks = [TrialTask(i, p, cfg, models) for i in range(cfg.trials) for p in cfg.policies]
     runner = runner or LocalRunner(cfg.workers)
-    results = runner.map(
-        run_trial,
-        tasks,
-        progress=None if progress is None else (lambda d, n: progress("trials", d, n)),
-    )
+    pairs = [(i, p) for i in range(cfg.trials) for p in cfg.policies]
+    report = None if progress is None else (lambda d, n: progress("trials", d, n))
+    results: list[dict[str, Any]]
+    if cfg.batch:
+        n_batches = max(1, min(cfg.workers, len(pairs)))
+        batches = [BatchTask(pairs[k::n_batches], cfg, models) for k in range(n_batches)]
+        results = [r for rows in runner.map(run_batch, batches, progress=report) for r in rows]
+    else:
+        tasks = [TrialTask(i, p, cfg, models) for i, p in pairs]
+        results = runner.map(run_trial, tasks, progress=report)
     m = _metrics(results, cfg)
     m["seconds"] = round(time.perf_counter() - t0, 2)
     write_outputs(m, results, cfg, Path(out_dir))

@@ -2,7 +2,8 @@
 
 A policy sees only what the phone sees: the localizer's estimate of the walker's pose and
 whether an utterance is still playing (:class:`Observation`). It answers each update with
-the instructions to start now (:class:`Policy`).
+the instructions to start now (:class:`Policy`). Both are defined in
+:mod:`pingnav.mdp.guidance` (below the packages that use them) and re-exported here.
 
 :class:`RouteTracker` projects an estimate onto a :class:`~pingnav.building.route.Route`:
 distance along the route, signed lateral offset, route heading and heading error, the
@@ -29,52 +30,18 @@ else the part visited last on that floor).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from pingnav.building.model import DEFAULT_WIDTH_M, FloorPlan, LinkKind
 from pingnav.building.route import FloorChange, Route, RouteOptions, Turn, wrap_angle
-from pingnav.mdp.actions import Instruction
+from pingnav.mdp.guidance import Observation, Policy
 from pingnav.mdp.state import Pose
 
 __all__ = ["Leg", "Observation", "Policy", "RouteTracker", "Step", "TrackPoint"]
-
-
-# ---------------------------------------------------------------------------- interface
-@dataclass(frozen=True)
-class Observation:
-    """What a policy observes at one update.
-
-    ``estimate`` is the localizer's estimate (the only position a policy sees);
-    ``speaking`` tells whether an utterance is still playing, until ``speech_ends_s``.
-    """
-
-    t_s: float
-    """Time of the update [s]."""
-    estimate: Pose
-    """The localizer's pose estimate (x, y [m], heading [rad], floor)."""
-    speaking: bool = False
-    """An utterance is still playing."""
-    speech_ends_s: float = 0.0
-    """When the playing utterance ends [s]; meaningful only while ``speaking``."""
-
-
-@runtime_checkable
-class Policy(Protocol):
-    """An instruction policy: told the route once, asked at every localization update."""
-
-    name: str
-
-    def reset(self, route: Route, plan: FloorPlan) -> None:
-        """Start guiding along ``route`` in ``plan``, forgetting any earlier route."""
-        ...
-
-    def act(self, obs: Observation) -> list[Instruction]:
-        """The instructions to start now, in order (usually none)."""
-        ...
 
 
 # ---------------------------------------------------------------------------- route legs
@@ -401,6 +368,13 @@ class RouteTracker:
         self._s = self.legs[0].start_m if self.legs else 0.0
         self._part_leg: dict[int, int] = {}
         self._part_s: dict[int, float] = {}
+
+    def fork(self) -> RouteTracker:
+        """A copy whose progress goes on on its own (the route's tables shared)."""
+        twin = copy.copy(self)
+        twin._part_leg = dict(self._part_leg)
+        twin._part_s = dict(self._part_s)
+        return twin
 
     @property
     def leg(self) -> int:

@@ -24,8 +24,9 @@ sequences of ``horizon_steps`` (40 x 0.5 s = 20 s by default):
 
 Every candidate obeys the speech constraint (no instruction while one plays, including the
 one playing now). All candidates are rolled out in one batch through the dynamics model
-from the same warm state (:func:`pingnav.dynamics.rollout.rollout_from`: poses by
-``integrate``, surroundings recomputed along each rollout), the rewards of the predicted
+from the same warm state, each distinct prefix of them once
+(:func:`pingnav.planning.batch.rollout_tree`: poses by ``integrate``, surroundings
+recomputed along each rollout), the rewards of the predicted
 poses are summed (``gamma = 1`` by default), and the first instruction of the best
 sequence is returned, unless it beats the default policy's sequence by less than
 ``default_margin``. The planner knows nothing of buildings: the reward and the
@@ -40,8 +41,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pingnav.dynamics.base import DynamicsModel, repeat_state
-from pingnav.dynamics.rollout import Cursor, FeaturesFn, rollout_from
+from pingnav.dynamics.base import DynamicsModel
+from pingnav.dynamics.rollout import Cursor, FeaturesFn
+from pingnav.planning.batch import (
+    StepHandle,
+    Steps,
+    drive,
+    prepare,
+    rollout_tree,
+    to_executor_state,
+)
 
 RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 """``(x, y, heading_rad, floor)`` of ``C x L`` predicted poses (floor per candidate) ->
@@ -97,6 +106,10 @@ class Decision:
     sequence: np.ndarray
     returns: np.ndarray
     seconds: dict[str, float] = field(default_factory=dict)
+    """Wall time of its parts [s] (meaningful when it decided alone)."""
+    rows: int = 0
+    """Model rows stepped for its rollouts (distinct candidate prefixes, summed over the
+    horizon; at most ``C x L``)."""
 
 
 class MPCPlanner:
@@ -239,23 +252,36 @@ class MPCPlanner:
         ``busy_steps``: steps until the utterance playing now ends; ``default``: the
         default policy's sequence (vocabulary indices).
         """
+        return drive(self.decide_steps(cursor, busy_steps=busy_steps, default=default))
+
+    def decide_steps(
+        self,
+        cursor: Cursor,
+        *,
+        busy_steps: int = 0,
+        default: np.ndarray | None = None,
+        handle: StepHandle | None = None,
+    ) -> Steps[Decision]:
+        """:meth:`decide` as requests (:mod:`pingnav.planning.batch`), for planners that
+        decide together; ``handle``: the model's, when the caller made one already
+        (``cursor.state`` then in the executor's layout)."""
         t0 = time.perf_counter()
         seqs = self.candidates(busy_steps, default)
         c = len(seqs)
+        handle = handle or prepare(self.model)
         cur = Cursor(
-            repeat_state(cursor.state, c),
-            np.repeat(cursor.last_step, c, axis=0),
-            np.repeat(cursor.pose, c, axis=0),
-            np.repeat(cursor.beta, c, axis=0),
-            np.repeat(cursor.floor, c, axis=0),
-            np.repeat(cursor.features, c, axis=0),
+            to_executor_state(handle, cursor.state),
+            cursor.last_step,
+            cursor.pose,
+            cursor.beta,
+            cursor.floor,
+            cursor.features,
         )
         t1 = time.perf_counter()
-        timer: dict[str, float] = {}
-        pred = rollout_from(self.model, cur, self.vocab[seqs], self.features_fn, timer=timer)
+        tree = yield from rollout_tree(handle, cur, seqs, self.vocab, self.features_fn)
         t2 = time.perf_counter()
-        p = pred.pose[:, 1:]
-        r = self.reward_fn(p[..., 0], p[..., 1], p[..., 2], cur.floor)
+        p = tree.pose[:, 1:]
+        r = self.reward_fn(p[..., 0], p[..., 1], p[..., 2], np.repeat(cursor.floor[:1], c))
         ret = (r * self.discount[None, : r.shape[1]]).sum(axis=1)
         best = int(np.argmax(ret))
         if ret[best] - ret[0] < self.config.default_margin:  # row 0: the default policy
@@ -270,9 +296,8 @@ class MPCPlanner:
             seconds={
                 "candidates": t1 - t0,
                 "rollout": t2 - t1,
-                "rollout_features": timer.get("features", 0.0),
-                "rollout_model": timer.get("model", 0.0),
                 "reward": t3 - t2,
                 "total": t3 - t0,
             },
+            rows=tree.rows,
         )

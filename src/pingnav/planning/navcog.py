@@ -66,6 +66,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 from shapely.geometry import LineString
 
@@ -344,6 +345,19 @@ class NavCogPolicy:
             else:
                 self._update_step(t, e, tp, v, out, events)
         return self._emit(t, obs.speaking, out, events)
+
+    def fork(self) -> NavCogPolicy:
+        """A copy that goes on on its own from here (the route's static tables shared):
+        what a planner runs ahead on predicted estimates."""
+        import copy
+
+        static = (self._plan, self._graph, self._route, self._goal, self.config)
+        memo: dict[int, Any] = {id(v): v for v in static if v is not None}
+        if self._route is not None:
+            for v in (self._steps, self._leg_step, self._items):
+                memo[id(v)] = v
+            memo[id(self._tracker)] = self._tracker.fork()
+        return copy.deepcopy(self, memo)
 
     # ------------------------------------------------------------------ route set-up
     def _load(self, route: Route) -> None:

@@ -1,0 +1,460 @@
+"""Model calls of many planners at once: requests, their executor, and rollouts made of them.
+
+A planner that runs inside a batch of guided walks does not call its dynamics model
+itself: it *yields* requests (:class:`StepRequest`, :class:`SequenceRequest`,
+:class:`FeaturesRequest`) from a generator and receives their results. Whoever drives the
+generators (:func:`drive` for one planner alone; the batched engine for many walks in
+lockstep) hands every pending request to :func:`execute`, which serves compatible ones in
+one call:
+
+- features of poses on the same encoder: one ego-centric lookup;
+- steps of the very same model (the person-agnostic LSTM every walker shares): one step
+  over the concatenated rows;
+- steps of weighted-experts schemes that share their frozen experts (each walker's own
+  scheme, adapted online, over the same pretrained experts): the shared experts' gates
+  for all rows in one product, each walker's new-user model and combiner in one batched
+  product over walkers (:class:`StepHandle`).
+
+A request's result does not depend on what else is served with it, except for the
+rounding of the batched matrix products. A state handed around by requests is in the
+executor's layout for that model (:func:`initial_state`, :func:`to_executor_state`): the
+model's own for most models, ``(h, c)`` of ``B x n x H`` for stacked experts.
+
+:func:`rollout_tree` predicts candidate instruction sequences of the MPC over their
+shared prefixes: candidates that agree on their first ``j`` instructions share the first
+``j`` predicted steps, so each distinct prefix is stepped once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Generator
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import numpy as np
+import torch
+
+from pingnav.dynamics.base import DynamicsModel, State, take_state
+from pingnav.dynamics.rollout import (
+    Cursor,
+    History,
+    _step_inputs,
+    history_steps,
+    integrate_step,
+    warm_inputs,
+)
+from pingnav.dynamics.spec import STEP_SIZE, ModelError
+from pingnav.mdp.actions import ENCODING_SIZE
+
+__all__ = [
+    "FeaturesRequest",
+    "Request",
+    "SequenceRequest",
+    "StepHandle",
+    "StepRequest",
+    "drive",
+    "execute",
+    "initial_state",
+    "prepare",
+    "rollout_tree",
+    "step_once",
+    "to_executor_state",
+    "warm_start_steps",
+]
+
+T = TypeVar("T")
+FeaturesFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray | int], np.ndarray]
+
+
+# ---------------------------------------------------------------------------- handles
+@dataclass(eq=False)
+class StepHandle:
+    """A model made ready for batched steps (:func:`prepare`): valid while the model's
+    weights do not change (make one per decision)."""
+
+    model: DynamicsModel
+    group: tuple[object, ...]
+    """Handles with equal groups are served together."""
+    stack: _ExpertsStack | None = None
+
+
+@dataclass(eq=False)
+class _ExpertsStack:
+    """A weighted-experts scheme's folded weights, split into the shared experts
+    (``m`` members, the same for every scheme over the same experts) and its own
+    new-user member (``own``: 0 or 1), batch-first and transposed for ``x @ W``."""
+
+    m: int
+    own: int
+    hidden: int
+    w_in_sh: torch.Tensor  # (D+1) x 4Hm
+    w_hh_sh: torch.Tensor  # m x H x 4H
+    w_in_own: torch.Tensor  # own x (D+1) x 4H
+    w_hh_own: torch.Tensor  # own x H x 4H
+    w_out: torch.Tensor  # H(m+own) x 3
+    b_out: torch.Tensor  # 3
+    out_mean: np.ndarray
+    out_std: np.ndarray
+
+
+def prepare(model: DynamicsModel) -> StepHandle:
+    """The handle of ``model`` for batched steps (see the module docstring)."""
+    stack = _experts_stack(model)
+    if stack is not None:
+        experts = tuple(id(e) for e in model.expert_models)  # type: ignore[attr-defined]
+        group: tuple[object, ...] = ("experts", experts, stack.hidden, stack.own, model.input_size)
+        return StepHandle(model, group, stack)
+    return StepHandle(model, ("model", id(model)))
+
+
+def _experts_stack(model: DynamicsModel) -> _ExpertsStack | None:
+    """The split folded weights of a stackable weighted-experts scheme, else None."""
+    stacked = getattr(model, "_stacked", None)
+    if stacked is None or not getattr(model, "stacked", False):
+        return None
+    st = stacked()
+    if st is None:
+        return None
+    own = 1 if getattr(model, "with_new_user", False) else 0
+    n, hh = int(st.n), int(st.hidden)
+    m = n - own
+    w_in = st.w_in.view(n, 4 * hh, -1)  # n x 4H x (D+1)
+    w_out = st.w_out  # 3 x Hn
+    return _ExpertsStack(
+        m=m,
+        own=own,
+        hidden=hh,
+        w_in_sh=w_in[:m].reshape(m * 4 * hh, -1).T.contiguous(),
+        w_hh_sh=st.w_hh[:m].transpose(1, 2).contiguous(),
+        w_in_own=w_in[m:].transpose(1, 2).contiguous(),
+        w_hh_own=st.w_hh[m:].transpose(1, 2).contiguous(),
+        w_out=w_out.T.contiguous(),
+        b_out=st.b_out[:, 0].contiguous(),
+        out_mean=np.asarray(model.out_mean, dtype=np.float64),  # type: ignore[attr-defined]
+        out_std=np.asarray(model.out_std, dtype=np.float64),  # type: ignore[attr-defined]
+    )
+
+
+def initial_state(handle: StepHandle, batch: int) -> State:
+    """A zero state of ``batch`` rows in the executor's layout for ``handle``."""
+    s = handle.stack
+    if s is None:
+        return handle.model.initial_state(batch)
+    z = np.zeros((batch, s.m + s.own, s.hidden), dtype=np.float32)
+    return (z, z.copy())
+
+
+def to_executor_state(handle: StepHandle, state: State) -> State:
+    """A state of the model's own layout in the executor's (unchanged when they agree)."""
+    s = handle.stack
+    if s is None:
+        return state
+    n = s.m + s.own
+    if len(state) == 2 and state[0].ndim == 3 and state[0].shape[1] == n:
+        return state
+    if len(state) != 2 * n:
+        raise ModelError(f"a state of {len(state)} arrays is not one of {n} stacked members")
+    h = np.concatenate([state[2 * i] for i in range(n)], axis=1).astype(np.float32)
+    c = np.concatenate([state[2 * i + 1] for i in range(n)], axis=1).astype(np.float32)
+    return (h, c)
+
+
+# ---------------------------------------------------------------------------- requests
+@dataclass(eq=False)
+class StepRequest:
+    """One step of ``handle``'s model: ``inputs`` ``B x D`` -> (``B x 3``, new state)."""
+
+    handle: StepHandle
+    inputs: np.ndarray
+    state: State
+
+
+@dataclass(eq=False)
+class SequenceRequest:
+    """``T`` teacher-forced steps: ``inputs`` ``B x T x D`` -> the state after them."""
+
+    handle: StepHandle
+    inputs: np.ndarray
+    state: State
+
+
+@dataclass(eq=False)
+class FeaturesRequest:
+    """Surroundings of ``N`` poses (``encoder(x, y, heading_rad, floor)``) -> ``N x F``."""
+
+    encoder: FeaturesFn
+    x: np.ndarray
+    y: np.ndarray
+    heading_rad: np.ndarray
+    floor: np.ndarray
+
+
+Request = StepRequest | SequenceRequest | FeaturesRequest
+Steps = Generator[Request, Any, T]
+"""A computation that yields requests and returns a ``T``."""
+
+
+def drive(gen: Steps[T]) -> T:
+    """Run ``gen`` alone, serving each request as it comes."""
+    try:
+        req = next(gen)
+        while True:
+            req = gen.send(execute([req])[0])
+    except StopIteration as stop:
+        value: T = stop.value
+        return value
+
+
+def execute(requests: list[Request]) -> list[Any]:
+    """The results of ``requests``, in order, compatible ones served in one call."""
+    out: list[Any] = [None] * len(requests)
+    groups: dict[tuple[object, ...], list[int]] = {}
+    for i, r in enumerate(requests):
+        if isinstance(r, FeaturesRequest):
+            key: tuple[object, ...] = ("features", id(r.encoder))
+        else:
+            key = (type(r).__name__, *r.handle.group)
+            if isinstance(r, SequenceRequest):
+                key = (*key, r.inputs.shape[1])
+        groups.setdefault(key, []).append(i)
+    for idx in groups.values():
+        same: list[Any] = [requests[i] for i in idx]
+        res: list[Any]
+        if isinstance(same[0], FeaturesRequest):
+            res = _features(same)
+        elif isinstance(same[0], StepRequest):
+            res = _steps(same)
+        else:
+            res = _sequences(same)
+        for i, value in zip(idx, res, strict=True):
+            out[i] = value
+    return out
+
+
+def _features(reqs: list[FeaturesRequest]) -> list[np.ndarray]:
+    if len(reqs) == 1:
+        r = reqs[0]
+        return [r.encoder(r.x, r.y, r.heading_rad, r.floor)]
+    sizes = [len(r.x) for r in reqs]
+    cat = [np.concatenate([getattr(r, k) for r in reqs]) for k in ("x", "y", "heading_rad")]
+    fl = np.concatenate([np.broadcast_to(r.floor, len(r.x)) for r in reqs])
+    f = reqs[0].encoder(cat[0], cat[1], cat[2], fl)
+    return list(np.split(f, np.cumsum(sizes)[:-1]))
+
+
+def _split_rows(arrays: State, sizes: list[int]) -> list[State]:
+    cuts = np.cumsum(sizes)[:-1]
+    parts = [np.split(a, cuts) for a in arrays]
+    return [tuple(p[k] for p in parts) for k in range(len(sizes))]
+
+
+def _steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
+    sizes = [len(r.inputs) for r in reqs]
+    h0 = reqs[0].handle
+    if h0.stack is not None:
+        return _experts_steps(reqs)
+    if len(reqs) == 1:
+        y, st = h0.model.step(reqs[0].inputs, reqs[0].state)
+        return [(y, st)]
+    x = np.concatenate([r.inputs for r in reqs])
+    st = tuple(np.concatenate(a) for a in zip(*(r.state for r in reqs), strict=True))
+    y, st2 = h0.model.step(x, st)
+    ys = np.split(y, np.cumsum(sizes)[:-1])
+    return list(zip(ys, _split_rows(st2, sizes), strict=True))
+
+
+def _sequences(reqs: list[SequenceRequest]) -> list[State]:
+    h0 = reqs[0].handle
+    if h0.stack is None:
+        if len(reqs) == 1:
+            return [h0.model.warmup(reqs[0].inputs, reqs[0].state)]
+        x = np.concatenate([r.inputs for r in reqs])
+        st = tuple(np.concatenate(a) for a in zip(*(r.state for r in reqs), strict=True))
+        return _split_rows(h0.model.warmup(x, st), [len(r.inputs) for r in reqs])
+    states = [r.state for r in reqs]
+    for t in range(reqs[0].inputs.shape[1]):
+        step = [
+            StepRequest(r.handle, np.ascontiguousarray(r.inputs[:, t]), s)
+            for r, s in zip(reqs, states, strict=True)
+        ]
+        states = [st for _, st in _experts_steps(step)]
+    return states
+
+
+def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
+    """One step of K weighted-experts schemes over the same experts (module docstring)."""
+    stacks = [r.handle.stack for r in reqs]
+    s0 = stacks[0]
+    assert s0 is not None
+    m, own, hh = s0.m, s0.own, s0.hidden
+    sizes = [len(r.inputs) for r in reqs]
+    k, bmax, total = len(reqs), max(sizes), sum(sizes)
+    x = np.concatenate([r.inputs for r in reqs]).astype(np.float32, copy=False)
+    h0 = np.concatenate([r.state[0] for r in reqs])  # total x n x H
+    c0 = np.concatenate([r.state[1] for r in reqs])
+    with torch.inference_mode():
+        x1 = torch.ones((total, x.shape[1] + 1))
+        x1[:, :-1] = torch.from_numpy(x)
+        th = torch.from_numpy(h0)
+        tc = torch.from_numpy(c0)
+        gates = []
+        if m:
+            g = (x1 @ s0.w_in_sh).view(total, m, 4 * hh).transpose(0, 1)  # m x total x 4H
+            g = torch.baddbmm(g, th[:, :m].transpose(0, 1), s0.w_hh_sh)
+            gates.append(g)
+        pos = None
+        if own:
+            starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+            rows = np.concatenate([np.arange(n) for n in sizes])
+            walker = np.repeat(np.arange(k), sizes)
+            pos = torch.from_numpy(walker * bmax + rows)
+            w_in = torch.cat([s.w_in_own for s in stacks])  # type: ignore[union-attr]
+            w_hh = torch.cat([s.w_hh_own for s in stacks])  # type: ignore[union-attr]
+            xp = torch.zeros((k * bmax, x1.shape[1]))
+            xp[pos] = x1
+            hp = torch.zeros((k * bmax, hh))
+            hp[pos] = th[:, m]
+            go = torch.bmm(xp.view(k, bmax, -1), w_in)
+            go.baddbmm_(hp.view(k, bmax, hh), w_hh)
+            gates.append(go.view(k * bmax, 4 * hh)[pos][None])
+            del starts
+        g_all = torch.cat(gates) if len(gates) > 1 else gates[0]  # n x total x 4H
+        g4 = g_all.view(m + own, total, 4, hh)
+        gi = torch.sigmoid(g4[:, :, 0])
+        gf = torch.sigmoid(g4[:, :, 1])
+        gc = torch.tanh(g4[:, :, 2])
+        go_ = torch.sigmoid(g4[:, :, 3])
+        c = gf * tc.transpose(0, 1) + gi * gc  # n x total x H
+        h = go_ * torch.tanh(c)
+        hb = h.transpose(0, 1).contiguous()  # total x n x H
+        cb = c.transpose(0, 1).contiguous()
+        flat = hb.view(total, (m + own) * hh)
+        if k == 1:
+            y = torch.addmm(s0.b_out, flat, s0.w_out)
+        else:
+            wp = torch.stack([s.w_out for s in stacks])  # type: ignore[union-attr]
+            bp = torch.stack([s.b_out for s in stacks])  # type: ignore[union-attr]
+            if pos is None:
+                walker = np.repeat(np.arange(k), sizes)
+                rows = np.concatenate([np.arange(n) for n in sizes])
+                pos = torch.from_numpy(walker * bmax + rows)
+            fp = torch.zeros((k * bmax, flat.shape[1]))
+            fp[pos] = flat
+            yp = torch.baddbmm(bp[:, None, :], fp.view(k, bmax, -1), wp)
+            y = yp.view(k * bmax, STEP_SIZE)[pos]
+    yn = y.numpy().astype(np.float64)
+    hn, cn = hb.numpy(), cb.numpy()
+    out: list[tuple[np.ndarray, State]] = []
+    lo = 0
+    for r, n in zip(reqs, sizes, strict=True):
+        s = r.handle.stack
+        assert s is not None
+        out.append((yn[lo : lo + n] * s.out_std + s.out_mean, (hn[lo : lo + n], cn[lo : lo + n])))
+        lo += n
+    return out
+
+
+# ---------------------------------------------------------------------------- rollouts
+@dataclass
+class TreeRollout:
+    """Predicted poses of ``C`` candidate sequences (``C x (L+1) x 3``, the cursor's
+    pose first) and how many model rows were stepped (``rows``, against ``C x L``)."""
+
+    pose: np.ndarray
+    rows: int
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def warm_start_steps(
+    handle: StepHandle, h: History, features_fn: FeaturesFn | None
+) -> Steps[Cursor]:
+    """:func:`~pingnav.dynamics.rollout.warm_start` as requests: the cursor to roll out
+    from after the model ran teacher-forced over the history (state in the executor's
+    layout)."""
+    model = handle.model
+    b, n = h.pose.shape[0], h.n_steps
+    if n < 1:
+        raise ModelError("a history needs at least two poses (one observed step)")
+    if h.actions.shape != (b, n, ENCODING_SIZE):
+        raise ModelError(f"history actions must be B x H x {ENCODING_SIZE}")
+    steps = history_steps(model, h)
+    nf = model.spec.n_features
+    feats = h.features
+    if feats is None:
+        if nf:
+            if features_fn is None:
+                raise ModelError(f"model {model.name!r} uses surroundings; give a features_fn")
+            flat = h.pose.reshape(-1, 3)
+            fl = np.repeat(h.floor, n + 1)
+            f = yield FeaturesRequest(features_fn, flat[:, 0], flat[:, 1], flat[:, 2], fl)
+            feats = np.asarray(f).reshape(b, n + 1, nf)
+        else:
+            feats = np.zeros((b, n + 1, 0), dtype=np.float32)
+    state = initial_state(handle, b)
+    inputs, beta = warm_inputs(model, h, steps, feats)
+    if n > 1:
+        state = yield SequenceRequest(handle, inputs, state)
+    return Cursor(state, steps[:, -1], h.pose[:, -1].copy(), beta, h.floor, feats[:, -1])
+
+
+def step_once(
+    handle: StepHandle,
+    cur: Cursor,
+    action: np.ndarray,
+    features_fn: FeaturesFn | None,
+    *,
+    features: bool = True,
+) -> Steps[Cursor]:
+    """One predicted step from ``cur`` under ``action`` (``B x 27``): the next cursor,
+    with the surroundings recomputed there (unless ``features`` is False: the cursor
+    then keeps the old ones, for a last step nothing continues from)."""
+    model = handle.model
+    inp = _step_inputs(cur.last_step, action, cur.features)
+    out, st = yield StepRequest(handle, inp, cur.state)
+    x, y, a, beta = integrate_step(
+        model, out, cur.pose[:, 0], cur.pose[:, 1], cur.pose[:, 2], cur.beta
+    )
+    if features and features_fn is not None and model.spec.n_features:
+        feats = yield FeaturesRequest(features_fn, x, y, a, cur.floor)
+    else:
+        feats = cur.features
+    return Cursor(st, out, np.stack([x, y, a], axis=1), beta, cur.floor, feats)
+
+
+def rollout_tree(
+    handle: StepHandle,
+    cur: Cursor,
+    seqs: np.ndarray,
+    vocab: np.ndarray,
+    features_fn: FeaturesFn | None,
+) -> Steps[TreeRollout]:
+    """Roll out the ``C x L`` vocabulary-index sequences ``seqs`` from ``cur`` (batch of
+    one) over their shared prefixes; the same poses as rolling each out on its own (up
+    to the rounding of batched products)."""
+    model = handle.model
+    c, length = seqs.shape
+    v = len(vocab)
+    recompute = features_fn is not None and model.spec.n_features > 0
+    pose = np.empty((c, length + 1, 3))
+    pose[:, 0] = cur.pose[0]
+    node = np.zeros(c, dtype=np.int64)
+    st, prev, feat = cur.state, cur.last_step, cur.features
+    x, y, a, beta = cur.pose[:, 0], cur.pose[:, 1], cur.pose[:, 2], cur.beta
+    floor = np.asarray(cur.floor)[:1]
+    rows = 0
+    for j in range(length):
+        key = node * v + seqs[:, j]
+        uniq, inv = np.unique(key, return_inverse=True)
+        parent, act = uniq // v, uniq % v
+        if j > 0 and recompute:
+            assert features_fn is not None
+            feat = yield FeaturesRequest(features_fn, x, y, a, np.repeat(floor, len(x)))
+        held = j == 0 or not recompute  # the cursor's own surroundings (one row)
+        inp = _step_inputs(prev[parent], vocab[act], feat[0 * parent if held else parent])
+        out, st = yield StepRequest(handle, inp, take_state(st, parent))
+        x, y, a, beta = integrate_step(model, out, x[parent], y[parent], a[parent], beta[parent])
+        pose[:, j + 1, 0], pose[:, j + 1, 1], pose[:, j + 1, 2] = x[inv], y[inv], a[inv]
+        prev = out
+        node = inv
+        rows += len(uniq)
+    return TreeRollout(pose, rows)
