@@ -41,3 +41,21 @@ def private_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
     mp.setenv("PINGNAV_CACHE", str(tmp_path_factory.mktemp("pingnav-cache")))
     yield
     mp.undo()
+
+
+@pytest.fixture(scope="module")
+def ray_runner(request: pytest.FixtureRequest) -> Iterator[object]:
+    """A RayRunner on a local Ray instance of 2 CPUs, shut down after the module; the
+    module's tests skip, saying why, where Ray cannot start. The test module's own task
+    functions are sent to the workers by value (they cannot import a test module)."""
+    from pingnav.experiments.runner import RayRunner, RunnerError
+
+    try:
+        runner = RayRunner(num_cpus=2)
+    except RunnerError as e:
+        pytest.skip(f"ray cannot start here: {e}")
+    import ray.cloudpickle
+
+    ray.cloudpickle.register_pickle_by_value(request.module)
+    with runner:
+        yield runner

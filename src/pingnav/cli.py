@@ -19,6 +19,26 @@ MAP_HELP = (
 )
 
 
+def runner_options(f: Any) -> Any:
+    """``--runner`` and ``--ray-address``: for every command that runs folds or trials."""
+    f = click.option(
+        "--ray-address",
+        metavar="ADDR",
+        default=None,
+        help="With --runner ray: 'auto' (the cluster this machine joined with `ray start`) "
+        "or ray://host:port (Ray Client); default: a new local Ray instance on this "
+        "machine's CPUs.",
+    )(f)
+    return click.option(
+        "--runner",
+        "runner_kind",
+        type=click.Choice(["local", "ray"]),
+        default="local",
+        show_default=True,
+        help="Where folds and trials run: local worker processes (--workers) or Ray tasks.",
+    )(f)
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="pingnav")
 def cli() -> None:
@@ -118,7 +138,16 @@ def _check_out_dir(out: Path) -> None:
 @click.option(
     "--workers", type=int, default=2, show_default=True, help="Worker processes per experiment."
 )
-def reproduce(out: Path, quick: bool, stages: str | None, seed: int, workers: int) -> None:
+@runner_options
+def reproduce(
+    out: Path,
+    quick: bool,
+    stages: str | None,
+    seed: int,
+    workers: int,
+    runner_kind: str,
+    ray_address: str | None,
+) -> None:
     """Every experiment of the paper in one run, and one report against the paper.
 
     Stages: the simulated cohort, the formative analysis (cohort, WeAllWalk), the
@@ -132,14 +161,18 @@ def reproduce(out: Path, quick: bool, stages: str | None, seed: int, workers: in
     $PINGNAV_SHARED_DATA.
     """
     from pingnav.experiments.reproduce import ReproduceConfig, run_reproduce
+    from pingnav.experiments.runner import make_runner
 
     _check_out_dir(out)
     if workers < 1:
         raise click.BadParameter("must be at least 1", param_hint="--workers")
     cfg = ReproduceConfig(quick=quick, seed=seed, workers=workers, shared_data=_default_data())
     names = None if stages is None else [x.strip() for x in stages.split(",") if x.strip()]
-    with _StageBars(unit="step") as tick:
-        run_reproduce(cfg, out, progress=tick, stages=names, log=click.echo)
+    with (
+        make_runner(runner_kind, workers=workers, address=ray_address) as runner,
+        _StageBars(unit="step") as tick,
+    ):
+        run_reproduce(cfg, out, progress=tick, stages=names, log=click.echo, runner=runner)
 
 
 # ---------------------------------------------------------------------------- building
@@ -524,6 +557,7 @@ def benchmark() -> None:
     help="SGD updates per LSTM fit (default 1500; --quick: 100).",
 )
 @click.option("--quick", is_flag=True, help="Two folds and 100 LSTM updates (tests, CI).")
+@runner_options
 def benchmark_prediction(
     dataset: str,
     out: Path,
@@ -533,6 +567,8 @@ def benchmark_prediction(
     workers: int,
     updates: int | None,
     quick: bool,
+    runner_kind: str,
+    ray_address: str | None,
 ) -> None:
     """Long-term prediction of every dynamics model on DATASET: average displacement
     error, end-point error and end-point heading error, over all windows and turn
@@ -551,6 +587,7 @@ def benchmark_prediction(
     from pingnav.dynamics.transitions import build_transitions
     from pingnav.experiments.datasets import open_dataset
     from pingnav.experiments.prediction import PredictionConfig, run_prediction, spec_for
+    from pingnav.experiments.runner import make_runner
 
     base = PredictionConfig.standard() if protocol == "standard" else PredictionConfig()
     cfg = dataclasses.replace(base, seed=seed, workers=workers)
@@ -568,13 +605,16 @@ def benchmark_prediction(
     ds, plan, info = open_dataset(dataset, _default_data(), seed=seed)
     spec = spec_for(cfg, plan is not None)
     ts = build_transitions(ds, spec, plan)
-    with tqdm(total=None, unit="fold", disable=None) as bar:
+    with (
+        make_runner(runner_kind, workers=workers, address=ray_address) as runner,
+        tqdm(total=None, unit="fold", disable=None) as bar,
+    ):
 
         def tick(done: int, total: int) -> None:
             bar.total = total
             bar.update(done - bar.n)
 
-        run_prediction(ts, plan, cfg, out, progress=tick, dataset_info=info)
+        run_prediction(ts, plan, cfg, out, runner=runner, progress=tick, dataset_info=info)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {out}")
 
@@ -607,8 +647,16 @@ def experiment() -> None:
     is_flag=True,
     help="Three test users, horizons 5 and 10 s, 3 minutes of data, short training.",
 )
+@runner_options
 def experiment_adaptation(
-    dataset: str, out: Path, schemes: str | None, seed: int, workers: int, quick: bool
+    dataset: str,
+    out: Path,
+    schemes: str | None,
+    seed: int,
+    workers: int,
+    quick: bool,
+    runner_kind: str,
+    ray_address: str | None,
 ) -> None:
     """Online adaptation to a new user, leave one user out: each scheme observes the new
     user's adaptation set in 30 s batches and, after each update, predicts the fixed test
@@ -626,6 +674,7 @@ def experiment_adaptation(
     from pingnav.dynamics.transitions import build_transitions
     from pingnav.experiments.adaptation import AdaptationConfig, run_adaptation
     from pingnav.experiments.datasets import open_dataset
+    from pingnav.experiments.runner import make_runner
 
     cfg = AdaptationConfig(seed=seed, workers=workers)
     if schemes is not None:
@@ -639,8 +688,11 @@ def experiment_adaptation(
     ds, plan, info = open_dataset(dataset, _default_data(), seed=seed, weallwalk_groups=("WC",))
     spec = FeatureSpec(surroundings="obstacles" if plan is not None else "none")
     ts = build_transitions(ds, spec, plan)
-    with _StageBars(unit="fold") as tick:
-        run_adaptation(ts, plan, cfg, out, progress=tick, dataset_info=info)
+    with (
+        make_runner(runner_kind, workers=workers, address=ray_address) as runner,
+        _StageBars(unit="fold") as tick,
+    ):
+        run_adaptation(ts, plan, cfg, out, runner=runner, progress=tick, dataset_info=info)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {out}")
 
@@ -675,6 +727,7 @@ def experiment_adaptation(
 @click.option(
     "--horizon", type=int, default=40, show_default=True, help="MPC horizon [0.5 s steps]."
 )
+@runner_options
 def experiment_navigation(
     out: Path,
     trials: int,
@@ -684,6 +737,8 @@ def experiment_navigation(
     updates: int,
     candidates: int,
     horizon: int,
+    runner_kind: str,
+    ray_address: str | None,
 ) -> None:
     """Navigation on the embedded building: walkers of the wide population guided by
     NavCog's rules, by MPC over a person-agnostic model, and by PING (weighted experts
@@ -696,6 +751,7 @@ def experiment_navigation(
     import dataclasses
 
     from pingnav.experiments.navigation import NavigationConfig, run_navigation
+    from pingnav.experiments.runner import make_runner
     from pingnav.planning.mpc import MPCConfig
 
     if min(trials, workers, updates) < 1:
@@ -711,8 +767,11 @@ def experiment_navigation(
         cfg = dataclasses.replace(
             cfg, policies=tuple(x.strip() for x in policies.split(",") if x.strip())
         )
-    with _StageBars(unit="it") as tick:
-        run_navigation(cfg, out, progress=tick)
+    with (
+        make_runner(runner_kind, workers=workers, address=ray_address) as runner,
+        _StageBars(unit="it") as tick,
+    ):
+        run_navigation(cfg, out, runner=runner, progress=tick)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {out}")
 

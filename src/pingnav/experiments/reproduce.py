@@ -95,6 +95,7 @@ from pathlib import Path
 from typing import Any
 
 from pingnav.errors import PingnavError
+from pingnav.experiments.runner import FoldRunner
 from pingnav.fsio import plain, write_json_atomic, write_text_atomic
 
 __all__ = [
@@ -384,6 +385,8 @@ class _Context:
     plan: dict[str, _Stage]
     progress: Callable[[str, int, int], None] | None
     log: Callable[[str], None]
+    runner: FoldRunner | None = None
+    """Runs the folds of every stage (None: each experiment's local runner)."""
     _cohort: tuple[Any, Path, bool] | None = None
     _shared: dict[tuple[str, tuple[str, ...]], tuple[Any, dict[str, Any]]] = field(
         default_factory=dict
@@ -484,7 +487,9 @@ def _run_prediction(ctx: _Context, out: Path, stage: str) -> None:
     ds, plan, info = ctx.dataset(c["data"])
     pcfg = c["experiment"]
     ts = build_transitions(ds, spec_for(pcfg, plan is not None), plan)
-    run_prediction(ts, plan, pcfg, out, progress=ctx.tick(stage), dataset_info=info)
+    run_prediction(
+        ts, plan, pcfg, out, runner=ctx.runner, progress=ctx.tick(stage), dataset_info=info
+    )
 
 
 def _run_adaptation(ctx: _Context, out: Path, stage: str) -> None:
@@ -496,14 +501,22 @@ def _run_adaptation(ctx: _Context, out: Path, stage: str) -> None:
     ds, plan, info = ctx.dataset(c["data"])
     spec = FeatureSpec(surroundings="obstacles" if plan is not None else "none")
     ts = build_transitions(ds, spec, plan)
-    run_adaptation(ts, plan, c["experiment"], out, progress=ctx.sub_tick(stage), dataset_info=info)
+    run_adaptation(
+        ts,
+        plan,
+        c["experiment"],
+        out,
+        runner=ctx.runner,
+        progress=ctx.sub_tick(stage),
+        dataset_info=info,
+    )
 
 
 def _run_navigation(ctx: _Context, out: Path, stage: str) -> None:
     from pingnav.experiments.navigation import run_navigation
 
     c = ctx.stage_config(stage)
-    run_navigation(c["experiment"], out, progress=ctx.sub_tick(stage))
+    run_navigation(c["experiment"], out, runner=ctx.runner, progress=ctx.sub_tick(stage))
 
 
 # ---------------------------------------------------------------------------- running
@@ -601,9 +614,12 @@ def run_reproduce(
     progress: Callable[[str, int, int], None] | None = None,
     stages: Iterable[str] | None = None,
     log: Callable[[str], None] | None = None,
+    runner: FoldRunner | None = None,
 ) -> dict[str, Any]:
     """Run the stages (all, or those named in ``stages``), skipping those already done,
     then write the report; returns the top-level metrics (see the module docstring).
+    ``runner`` runs every stage's folds and trials (default: each experiment's
+    :class:`~pingnav.experiments.runner.LocalRunner` of ``cfg.workers`` processes).
 
     ``progress(stage, done, total)``: per stage (and ``stage/part``) progress, compatible
     with the CLI's ``_StageBars``; ``log(msg)``: one line per event (a stage reused,
@@ -626,7 +642,7 @@ def run_reproduce(
     seeds = {"root": cfg.seed, "cohort": cfg.seed}
     write_run_info(out, seeds=seeds, config={"reproduce": cfg, "stages": resolved})
 
-    ctx = _Context(cfg, plan, progress, say)
+    ctx = _Context(cfg, plan, progress, say, runner)
     with _torch_threads(cfg.threads):
         status = _run_stages(ctx, out, wanted, resolved)
     m = build_report(cfg, out, status=status, seconds=time.perf_counter() - t0)
