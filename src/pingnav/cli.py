@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -582,8 +584,6 @@ def benchmark_prediction(
     """
     import dataclasses
 
-    from tqdm import tqdm
-
     from pingnav.dynamics.transitions import build_transitions
     from pingnav.experiments.datasets import open_dataset
     from pingnav.experiments.prediction import PredictionConfig, run_prediction, spec_for
@@ -607,13 +607,8 @@ def benchmark_prediction(
     ts = build_transitions(ds, spec, plan)
     with (
         make_runner(runner_kind, workers=workers, address=ray_address) as runner,
-        tqdm(total=None, unit="fold", disable=None) as bar,
+        _count_bar("fold") as tick,
     ):
-
-        def tick(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
         run_prediction(ts, plan, cfg, out, runner=runner, progress=tick, dataset_info=info)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {out}")
@@ -774,6 +769,170 @@ def experiment_navigation(
         run_navigation(cfg, out, runner=runner, progress=tick)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {out}")
+
+
+# ---------------------------------------------------------------------------- sweep
+@cli.group()
+def sweep() -> None:
+    """Grid searches: one run of an experiment per point of a grid of settings."""
+
+
+GRID_HELP = (
+    "A setting and its values, NAME=V1,V2,... (repeat for more settings; every combination "
+    "is a point). NAME is a short name ({aliases}) or a field of the experiment's config "
+    "(dotted for nested fields)."
+)
+
+
+def _sweep_options(aliases: str) -> Any:
+    """--grid (with the kind's short names), --out and --workers of a sweep command."""
+
+    def deco(f: Any) -> Any:
+        return click.option(
+            "--grid", "grid", multiple=True, required=True, help=GRID_HELP.format(aliases=aliases)
+        )(_sweep_out(f))
+
+    return deco
+
+
+def _sweep_out(f: Any) -> Any:
+    f = click.option(
+        "--out",
+        type=click.Path(file_okay=False, path_type=Path),
+        required=True,
+        help="Folder for points/<key>/, metrics.json, config.json, report.md, sweep.png; "
+        "points already there are not run again.",
+    )(f)
+    return click.option(
+        "--workers", type=int, default=2, show_default=True, help="Points run at once (local)."
+    )(f)
+
+
+def _run_sweep(kind: str, base: Any, grid: tuple[str, ...], out: Path, runner_kind: str,
+               ray_address: str | None, workers: int, data: Any = None) -> None:  # fmt: skip
+
+    from pingnav.experiments.runner import make_runner
+    from pingnav.experiments.sweep import parse_grid, resolve_grid, run_sweep
+
+    _check_out_dir(out)
+    typed = resolve_grid(kind, base, parse_grid(grid))
+    with (
+        make_runner(runner_kind, workers=workers, address=ray_address) as runner,
+        _count_bar("point") as tick,
+    ):
+        m = run_sweep(kind, base, typed, out, data=data, runner=runner, progress=tick)
+    click.echo((out / "report.md").read_text(encoding="utf-8"))
+    click.echo(f"{m['ran']} points ran, {m['reused']} reused; outputs in {out}")
+
+
+@sweep.command("prediction")
+@click.argument("dataset")
+@_sweep_options("hidden, layers, lr")
+@click.option(
+    "--models",
+    default="lstm_reparam",
+    show_default=True,
+    help="Comma-separated models run at every point; the figure is the first one's.",
+)
+@click.option("--updates", type=int, default=None, help="SGD updates per LSTM fit (default 1500).")
+@click.option("--folds", type=int, default=None, help="Run only the first folds (tests).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Root seed.")
+@runner_options
+def sweep_prediction(
+    dataset: str,
+    grid: tuple[str, ...],
+    out: Path,
+    workers: int,
+    models: str,
+    updates: int | None,
+    folds: int | None,
+    seed: int,
+    runner_kind: str,
+    ray_address: str | None,
+) -> None:
+    """The prediction benchmark (leave one user out) at every point of the grid, as the
+    paper's appendix searched the LSTM: --grid hidden=10,25,50,100,200 --grid
+    layers=1,2,3,4 --grid lr=1,0.1,0.01,0.001,0.0001,0.00001. The figure is the end-point
+    error at the longest horizon (20 s). DATASET as for `pingnav benchmark prediction`.
+    """
+    import dataclasses
+
+    from pingnav.dynamics.transitions import build_transitions
+    from pingnav.experiments.datasets import open_dataset
+    from pingnav.experiments.prediction import PredictionConfig, spec_for
+
+    names = tuple(m.strip() for m in models.split(",") if m.strip())
+    if (updates is not None and updates < 1) or (folds is not None and folds < 1):
+        raise click.BadParameter("must be at least 1", param_hint="--updates/--folds")
+    base = PredictionConfig(models=names, seed=seed, workers=1, max_folds=folds)
+    if updates is not None:
+        base = dataclasses.replace(base, lstm_updates=updates)
+    ds, plan, info = open_dataset(dataset, _default_data(), seed=seed)
+    ts = build_transitions(ds, spec_for(base, plan is not None), plan)
+    _run_sweep("prediction", base, grid, out, runner_kind, ray_address, workers, (ts, plan, info))
+
+
+@sweep.command("navigation")
+@_sweep_options("horizon_steps, n_candidates")
+@click.option("--trials", type=int, default=100, show_default=True, help="Walkers per point.")
+@click.option(
+    "--policies",
+    default=None,
+    help="Comma-separated policies (default: navcog,mpc_agnostic,ping).",
+)
+@click.option(
+    "--model-updates",
+    type=int,
+    default=1500,
+    show_default=True,
+    help="SGD updates of the person-agnostic model and of each expert.",
+)
+@click.option("--cohort-users", type=int, default=9, show_default=True, help="Users of the cohort.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of the trials.")
+@runner_options
+def sweep_navigation(
+    grid: tuple[str, ...],
+    out: Path,
+    workers: int,
+    trials: int,
+    policies: str | None,
+    model_updates: int,
+    cohort_users: int,
+    seed: int,
+    runner_kind: str,
+    ray_address: str | None,
+) -> None:
+    """The navigation evaluation at every point of the grid, e.g. --grid
+    horizon_steps=10,20,40 --grid n_candidates=64,128,256. The figure is PING's mean
+    reward. Each point trains its models again.
+    """
+    import dataclasses
+
+    from pingnav.experiments.navigation import NavigationConfig
+
+    if min(trials, model_updates, cohort_users) < 1:
+        raise click.BadParameter("trials, model updates and cohort users must be at least 1")
+    base = NavigationConfig(
+        trials=trials, seed=seed, workers=1, model_updates=model_updates, cohort_users=cohort_users
+    )
+    if policies is not None:
+        names = tuple(x.strip() for x in policies.split(",") if x.strip())
+        base = dataclasses.replace(base, policies=names)
+    _run_sweep("navigation", base, grid, out, runner_kind, ray_address, workers)
+
+
+@contextlib.contextmanager
+def _count_bar(unit: str) -> Iterator[Any]:
+    """A tqdm bar; yields the ``progress(done, total)`` callback of a runner's map."""
+    from tqdm import tqdm
+
+    with tqdm(total=None, unit=unit, disable=None) as bar:
+
+        def tick(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        yield tick
 
 
 class _StageBars:

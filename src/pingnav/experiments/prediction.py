@@ -103,6 +103,9 @@ class PredictionConfig:
     """LSTM units per layer."""
     lstm_updates: int = 1500
     """SGD updates per LSTM fit."""
+    lstm_lr: float | None = None
+    """SGD learning rate of the LSTM fits (None: the LSTM's default,
+    :attr:`pingnav.dynamics.lstm.LSTMConfig.lr`)."""
     max_folds: int | None = None
     """Run only the first folds (for quick runs)."""
     seed: int = 0
@@ -123,6 +126,10 @@ class PredictionConfig:
             raise PredictionError("horizons must be positive")
         if self.workers < 1:
             raise PredictionError("workers must be at least 1")
+        if min(self.lstm_layers, self.lstm_hidden, self.lstm_updates) < 1:
+            raise PredictionError("LSTM layers, hidden units and updates must be at least 1")
+        if self.lstm_lr is not None and not self.lstm_lr > 0:
+            raise PredictionError("the LSTM learning rate must be positive")
 
     @staticmethod
     def standard() -> PredictionConfig:
@@ -195,6 +202,8 @@ def run_fold(task: FoldTask) -> FoldResult:
                 n_updates=cfg.lstm_updates,
                 seed=seed,
             )
+            if cfg.lstm_lr is not None:
+                conf["lr"] = cfg.lstm_lr
         model = make_model(name, spec, **conf)
         res.fit[name] = model.fit(task.train)
         res.errors[name] = {
