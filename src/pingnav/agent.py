@@ -135,7 +135,7 @@ class PINGAgent:
         self._reward = RouteReward(route, plan, self.config.reward)
         self._next_wp = 0
         self._enc = (
-            SurroundingsEncoder(plan, self.model.spec)
+            SurroundingsEncoder.shared(plan, self.model.spec)
             if self.model is not None and self.model.spec.n_features
             else None
         )

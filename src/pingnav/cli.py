@@ -722,6 +722,13 @@ def experiment_adaptation(
 @click.option(
     "--horizon", type=int, default=40, show_default=True, help="MPC horizon [0.5 s steps]."
 )
+@click.option(
+    "--batch/--no-batch",
+    default=True,
+    show_default=True,
+    help="Walk each process's trials in lockstep, their planners deciding together "
+    "(--no-batch: one walk after the other, the reference).",
+)
 @runner_options
 def experiment_navigation(
     out: Path,
@@ -732,6 +739,7 @@ def experiment_navigation(
     updates: int,
     candidates: int,
     horizon: int,
+    batch: bool,
     runner_kind: str,
     ray_address: str | None,
 ) -> None:
@@ -756,7 +764,7 @@ def experiment_navigation(
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--horizon/--candidates") from None
     cfg = NavigationConfig(
-        trials=trials, seed=seed, workers=workers, model_updates=updates, mpc=mpc
+        trials=trials, seed=seed, workers=workers, model_updates=updates, mpc=mpc, batch=batch
     )
     if policies is not None:
         cfg = dataclasses.replace(

@@ -18,6 +18,7 @@ other inputs is refused (:meth:`FeatureSpec.require`).
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import asdict, dataclass
 from functools import cached_property
 from typing import Any
@@ -119,6 +120,23 @@ class SurroundingsEncoder:
         self.spec = spec
         self.ego = EgoFeatures(plan, spec.bins) if plan is not None else None
 
+    @classmethod
+    def shared(cls, plan: FloorPlan, spec: FeatureSpec) -> SurroundingsEncoder:
+        """One encoder per (plan, spec), shared by its users (its floor tables are built
+        once, and requests on it can be served together); dropped with the plan."""
+        key = (id(plan), spec)
+        hit = _SHARED.get(key)
+        if hit is not None and hit[0]() is plan:
+            return hit[1]
+        enc = cls(plan, spec)
+
+        def drop(ref: weakref.ref[FloorPlan]) -> None:
+            if _SHARED.get(key, (None,))[0] is ref:
+                del _SHARED[key]
+
+        _SHARED[key] = (weakref.ref(plan, drop), enc)
+        return enc
+
     def __call__(
         self, x: np.ndarray, y: np.ndarray, heading_rad: np.ndarray, floor: np.ndarray | int
     ) -> np.ndarray:
@@ -129,3 +147,6 @@ class SurroundingsEncoder:
         if self.spec.surroundings == "obstacles":
             return self.ego.obstacle_bins(x, y, heading_rad, floor).astype(np.float32)
         return self.ego.encode(x, y, heading_rad, floor)
+
+
+_SHARED: dict[tuple[int, FeatureSpec], tuple[weakref.ref[FloorPlan], SurroundingsEncoder]] = {}

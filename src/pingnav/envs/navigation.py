@@ -75,7 +75,6 @@ walk so far as a :class:`~pingnav.simulation.WalkLog` (true and estimated poses 
 from __future__ import annotations
 
 import math
-import weakref
 from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any, SupportsFloat
@@ -126,25 +125,6 @@ OBS_FIELDS: tuple[str, ...] = (
 OBS_SIZE = len(OBS_FIELDS)
 
 _FEATURES = FeatureSpec(surroundings="obstacles")
-_ENCODERS: dict[int, tuple[weakref.ref[FloorPlan], SurroundingsEncoder]] = {}
-
-
-def _encoder_of(plan: FloorPlan) -> SurroundingsEncoder:
-    """One obstacle encoder per plan (its floor tables are built on first use), shared."""
-    key = id(plan)
-    hit = _ENCODERS.get(key)
-    if hit is not None and hit[0]() is plan:
-        return hit[1]
-    enc = SurroundingsEncoder(plan, _FEATURES)
-
-    def drop(ref: weakref.ref[FloorPlan]) -> None:
-        if _ENCODERS.get(key, (None,))[0] is ref:
-            del _ENCODERS[key]
-
-    _ENCODERS[key] = (weakref.ref(plan, drop), enc)
-    return enc
-
-
 POSITION_BOUND_M = 10_000.0
 """Positions and distances in the observation are clipped to this size [m]."""
 SPEECH_BOUND_S = 60.0
@@ -244,7 +224,7 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
         self.fill_forward_distance = bool(fill_forward_distance)
         self.resync_waypoints = bool(resync_waypoints)
         self._rasters = shared_rasters(self.plan)
-        self._encoder = _encoder_of(self.plan)
+        self._encoder = SurroundingsEncoder.shared(self.plan, _FEATURES)
         low, high = _bounds(tuple(self.plan.levels), self.max_time_s)
         self._low, self._high = low, high
         self.observation_space = spaces.Box(low, high, dtype=np.float32)

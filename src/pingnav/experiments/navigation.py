@@ -24,7 +24,8 @@ the 1.5 m band), ``arrived``, ``arrival_time_s`` (when arrived), ``n_instruction
 ``n_instructions_mean`` (means over trials; arrival time over arrived trials);
 ``comparisons[f"{a}_vs_{b}"][metric]`` = paired difference a - b: ``mean``, ``ci95``
 (t interval), ``p`` (Wilcoxon signed-rank), ``n``; ``trials`` (per trial and policy);
-``decision_ms`` (median MPC decision time per policy); ``config``, ``seconds``.
+``decision_ms`` (median MPC decision time per policy); ``config``; ``seconds`` (wall
+time in all), ``seconds_models`` (cohort and model training) and ``seconds_trials``.
 Also ``report.md``, ``navigation.png`` (the paper's navigation-success figure: the
 metrics per policy with 95% intervals) and ``example_trials.png`` (trajectories on the
 floor plan with the instruction points).
@@ -284,18 +285,53 @@ def _compact_log(log: Any) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- models
+@dataclass
+class TrainJob:
+    """One model to train for the evaluation: the person-agnostic LSTM (``users`` empty)
+    or the expert of ``users``."""
+
+    name: str
+    users: list[str]
+    ts: Any
+    config: Any
+    seed: int
+    model_updates: int
+
+
+def train_job(job: TrainJob) -> Any:
+    """The trained model of ``job`` (a fold of :func:`train_models`)."""
+    from pingnav.dynamics.base import make_model
+    from pingnav.personalization.schemes import train_expert
+
+    if not job.users:
+        m = make_model(
+            "lstm_reparam",
+            job.ts.spec,
+            layers=2,
+            hidden=100,
+            n_updates=job.model_updates,
+            seed=job.seed,
+        )
+        m.fit(job.ts)
+        return m
+    return train_expert(job.ts.of_users(job.users), job.config, job.seed)
+
+
 def train_models(
-    cfg: NavigationConfig, progress: Callable[[str], None] | None = None
+    cfg: NavigationConfig,
+    progress: Callable[[str], None] | None = None,
+    *,
+    runner: FoldRunner | None = None,
 ) -> dict[str, Any]:
     """The person-agnostic model and the experts, from the cohort's estimated poses (the
-    cohort is generated once and cached, :func:`pingnav.cache.cached_cohort`)."""
+    cohort is generated once and cached, :func:`pingnav.cache.cached_cohort`), trained in
+    parallel by ``runner`` (default: ``cfg.workers`` processes), one model per fold."""
     from pingnav.building.default import default_building
     from pingnav.cache import cached_cohort
     from pingnav.data.cohort import CohortConfig
-    from pingnav.dynamics.base import make_model
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
-    from pingnav.personalization.schemes import SchemeConfig
+    from pingnav.personalization.schemes import SchemeConfig, cluster_users, make_scheme
 
     out: dict[str, Any] = {}
     needs = set(cfg.policies) - {"navcog"}
@@ -314,19 +350,30 @@ def train_models(
     spec = FeatureSpec()
     ts = build_transitions(ds, spec, plan, pose="est")
     out["spec"] = spec
+    sc_cfg = replace(SchemeConfig(), expert_updates=cfg.model_updates, seed=cfg.seed)
+    jobs: list[TrainJob] = []
     if "mpc_agnostic" in needs:
-        if progress:
-            progress("person-agnostic model")
-        m = make_model(
-            "lstm_reparam", spec, layers=2, hidden=100, n_updates=cfg.model_updates, seed=cfg.seed
-        )
-        m.fit(ts)
-        out["agnostic"] = m
+        jobs.append(TrainJob("agnostic", [], ts, sc_cfg, cfg.seed, cfg.model_updates))
+    groups: list[list[str]] = []
+    if "ping" in needs:  # as personalization.schemes.train_experts clusters and seeds them
+        groups = cluster_users(ts, sc_cfg.max_experts, seed=sc_cfg.seed)
+        jobs += [
+            TrainJob("+".join(g), g, ts, sc_cfg, sc_cfg.seed + 1 + i, cfg.model_updates)
+            for i, g in enumerate(groups)
+        ]
+    if progress:
+        progress("models")
+    runner = runner or LocalRunner(cfg.workers)
+    trained = runner.map(train_job, jobs)
+    by = dict(zip([j.name for j in jobs], trained, strict=True))
+    if "mpc_agnostic" in needs:
+        out["agnostic"] = by["agnostic"]
     if "ping" in needs:
-        if progress:
-            progress("experts")
-        sc_cfg = replace(SchemeConfig(), expert_updates=cfg.model_updates, seed=cfg.seed)
-        out.update(expert_models(ts, sc_cfg))
+        units = make_scheme("experts", spec, sc_cfg)
+        units.set_units(ts)
+        out["experts"] = [by["+".join(g)] for g in groups]
+        out["expert_names"] = ["+".join(g) for g in groups]
+        out["units"] = (units.in_mean, units.in_std, units.out_mean, units.out_std)
     return out
 
 
@@ -357,8 +404,11 @@ def run_navigation(
     progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, Any]:
     t0 = time.perf_counter()
-    models = train_models(cfg, None if progress is None else (lambda s: progress(s, 0, 1)))
     runner = runner or LocalRunner(cfg.workers)
+    models = train_models(
+        cfg, None if progress is None else (lambda s: progress(s, 0, 1)), runner=runner
+    )
+    t_models = time.perf_counter() - t0
     pairs = [(i, p) for i in range(cfg.trials) for p in cfg.policies]
     report = None if progress is None else (lambda d, n: progress("trials", d, n))
     results: list[dict[str, Any]]
@@ -371,6 +421,8 @@ def run_navigation(
         results = runner.map(run_trial, tasks, progress=report)
     m = _metrics(results, cfg)
     m["seconds"] = round(time.perf_counter() - t0, 2)
+    m["seconds_models"] = round(t_models, 2)
+    m["seconds_trials"] = round(time.perf_counter() - t0 - t_models, 2)
     write_outputs(m, results, cfg, Path(out_dir))
     return m
 

@@ -2,10 +2,10 @@
 
 A planner that runs inside a batch of guided walks does not call its dynamics model
 itself: it *yields* requests (:class:`StepRequest`, :class:`SequenceRequest`,
-:class:`FeaturesRequest`) from a generator and receives their results. Whoever drives the
-generators (:func:`drive` for one planner alone; the batched engine for many walks in
-lockstep) hands every pending request to :func:`execute`, which serves compatible ones in
-one call:
+:class:`FeaturesRequest`, :class:`MoveRequest`) from a generator and receives their
+results. Whoever drives the generators (:func:`drive` for one planner alone; the batched
+engine for many walks in lockstep) hands every pending request to :func:`execute`, which
+serves compatible ones in one call:
 
 - features of poses on the same encoder: one ego-centric lookup;
 - steps of the very same model (the person-agnostic LSTM every walker shares): one step
@@ -48,12 +48,15 @@ from pingnav.mdp.actions import ENCODING_SIZE
 
 __all__ = [
     "FeaturesRequest",
+    "MoveRequest",
+    "Moved",
     "Request",
     "SequenceRequest",
     "StepHandle",
     "StepRequest",
     "drive",
     "execute",
+    "gather_state",
     "initial_state",
     "prepare",
     "rollout_tree",
@@ -80,19 +83,19 @@ class StepHandle:
 
 @dataclass(eq=False)
 class _ExpertsStack:
-    """A weighted-experts scheme's folded weights, split into the shared experts
-    (``m`` members, the same for every scheme over the same experts) and its own
-    new-user member (``own``: 0 or 1), batch-first and transposed for ``x @ W``."""
+    """A weighted-experts scheme's folded weights (``Experts._stacked``), split into the
+    shared experts (``m`` members, the same for every scheme over the same experts) and
+    its own new-user member (``own``: 0 or 1); feature-major, as the scheme's own step."""
 
     m: int
     own: int
     hidden: int
-    w_in_sh: torch.Tensor  # (D+1) x 4Hm
-    w_hh_sh: torch.Tensor  # m x H x 4H
-    w_in_own: torch.Tensor  # own x (D+1) x 4H
-    w_hh_own: torch.Tensor  # own x H x 4H
-    w_out: torch.Tensor  # H(m+own) x 3
-    b_out: torch.Tensor  # 3
+    w_in_sh: torch.Tensor  # 4Hm x (D+1)
+    w_hh_sh: torch.Tensor  # m x 4H x H
+    w_in_own: torch.Tensor  # 4H x (D+1) (empty when own = 0)
+    w_hh_own: torch.Tensor  # 4H x H
+    w_out: torch.Tensor  # 3 x H(m+own)
+    b_out: torch.Tensor  # 3 x 1
     out_mean: np.ndarray
     out_std: np.ndarray
 
@@ -118,18 +121,17 @@ def _experts_stack(model: DynamicsModel) -> _ExpertsStack | None:
     own = 1 if getattr(model, "with_new_user", False) else 0
     n, hh = int(st.n), int(st.hidden)
     m = n - own
-    w_in = st.w_in.view(n, 4 * hh, -1)  # n x 4H x (D+1)
-    w_out = st.w_out  # 3 x Hn
+    rows = 4 * hh * m
     return _ExpertsStack(
         m=m,
         own=own,
         hidden=hh,
-        w_in_sh=w_in[:m].reshape(m * 4 * hh, -1).T.contiguous(),
-        w_hh_sh=st.w_hh[:m].transpose(1, 2).contiguous(),
-        w_in_own=w_in[m:].transpose(1, 2).contiguous(),
-        w_hh_own=st.w_hh[m:].transpose(1, 2).contiguous(),
-        w_out=w_out.T.contiguous(),
-        b_out=st.b_out[:, 0].contiguous(),
+        w_in_sh=st.w_in[:rows],
+        w_hh_sh=st.w_hh[:m],
+        w_in_own=st.w_in[rows:],
+        w_hh_own=st.w_hh[m:].reshape(-1, hh),
+        w_out=st.w_out,
+        b_out=st.b_out,
         out_mean=np.asarray(model.out_mean, dtype=np.float64),  # type: ignore[attr-defined]
         out_std=np.asarray(model.out_std, dtype=np.float64),  # type: ignore[attr-defined]
     )
@@ -140,23 +142,31 @@ def initial_state(handle: StepHandle, batch: int) -> State:
     s = handle.stack
     if s is None:
         return handle.model.initial_state(batch)
-    z = np.zeros((batch, s.m + s.own, s.hidden), dtype=np.float32)
+    z = np.zeros((s.m + s.own, s.hidden, batch), dtype=np.float32)
     return (z, z.copy())
 
 
 def to_executor_state(handle: StepHandle, state: State) -> State:
-    """A state of the model's own layout in the executor's (unchanged when they agree)."""
+    """A state of the model's own layout in the executor's: the same for most models;
+    ``(h, c)`` of ``n x H x B`` (feature-major, the batch last) for stacked experts."""
     s = handle.stack
     if s is None:
         return state
     n = s.m + s.own
-    if len(state) == 2 and state[0].ndim == 3 and state[0].shape[1] == n:
+    if len(state) == 2 and state[0].ndim == 3 and state[0].shape[:2] == (n, s.hidden):
         return state
     if len(state) != 2 * n:
         raise ModelError(f"a state of {len(state)} arrays is not one of {n} stacked members")
-    h = np.concatenate([state[2 * i] for i in range(n)], axis=1).astype(np.float32)
-    c = np.concatenate([state[2 * i + 1] for i in range(n)], axis=1).astype(np.float32)
+    h = np.stack([state[2 * i][:, 0, :].T for i in range(n)]).astype(np.float32)
+    c = np.stack([state[2 * i + 1][:, 0, :].T for i in range(n)]).astype(np.float32)
     return (h, c)
+
+
+def gather_state(handle: StepHandle, state: State, idx: np.ndarray) -> State:
+    """The rows ``idx`` of an executor state (repeated or reordered)."""
+    if handle.stack is None:
+        return take_state(state, idx)
+    return (state[0][:, :, idx], state[1][:, :, idx])
 
 
 # ---------------------------------------------------------------------------- requests
@@ -189,7 +199,38 @@ class FeaturesRequest:
     floor: np.ndarray
 
 
-Request = StepRequest | SequenceRequest | FeaturesRequest
+@dataclass(eq=False)
+class MoveRequest:
+    """One step of ``handle``'s model from poses ``(x, y, heading_rad, beta)`` (``B``
+    each), the poses integrated from it and, with ``features_fn``, the surroundings
+    there on ``floor``: a :class:`Moved`. (A step and the features after it in one
+    round.)"""
+
+    handle: StepHandle
+    inputs: np.ndarray
+    state: State
+    x: np.ndarray
+    y: np.ndarray
+    heading_rad: np.ndarray
+    beta: np.ndarray
+    floor: np.ndarray
+    features_fn: FeaturesFn | None
+
+
+@dataclass
+class Moved:
+    """The result of a :class:`MoveRequest`."""
+
+    out: np.ndarray
+    state: State
+    x: np.ndarray
+    y: np.ndarray
+    heading_rad: np.ndarray
+    beta: np.ndarray
+    features: np.ndarray | None
+
+
+Request = StepRequest | SequenceRequest | FeaturesRequest | MoveRequest
 Steps = Generator[Request, Any, T]
 """A computation that yields requests and returns a ``T``."""
 
@@ -224,11 +265,35 @@ def execute(requests: list[Request]) -> list[Any]:
             res = _features(same)
         elif isinstance(same[0], StepRequest):
             res = _steps(same)
+        elif isinstance(same[0], MoveRequest):
+            res = _moves(same)
         else:
             res = _sequences(same)
         for i, value in zip(idx, res, strict=True):
             out[i] = value
     return out
+
+
+def _moves(reqs: list[MoveRequest]) -> list[Moved]:
+    stepped = _steps([StepRequest(r.handle, r.inputs, r.state) for r in reqs])
+    moved = []
+    for r, (out, st) in zip(reqs, stepped, strict=True):
+        x, y, a, beta = integrate_step(r.handle.model, out, r.x, r.y, r.heading_rad, r.beta)
+        moved.append(Moved(out, st, x, y, a, beta, None))
+    want: dict[int, list[int]] = {}
+    for i, r in enumerate(reqs):
+        if r.features_fn is not None:
+            want.setdefault(id(r.features_fn), []).append(i)
+    for idx in want.values():
+        asks = []
+        for i in idx:
+            fn = reqs[i].features_fn
+            assert fn is not None
+            m = moved[i]
+            asks.append(FeaturesRequest(fn, m.x, m.y, m.heading_rad, reqs[i].floor))
+        for i, f in zip(idx, _features(asks), strict=True):
+            moved[i].features = f
+    return moved
 
 
 def _features(reqs: list[FeaturesRequest]) -> list[np.ndarray]:
@@ -282,75 +347,70 @@ def _sequences(reqs: list[SequenceRequest]) -> list[State]:
 
 
 def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
-    """One step of K weighted-experts schemes over the same experts (module docstring)."""
-    stacks = [r.handle.stack for r in reqs]
-    s0 = stacks[0]
+    """One step of K weighted-experts schemes over the same experts (module docstring):
+    feature-major (features x rows) as ``Experts._step_stacked``, the shared experts'
+    gates of all rows in one product, each scheme's own member and output apart."""
+    s0 = reqs[0].handle.stack
     assert s0 is not None
     m, own, hh = s0.m, s0.own, s0.hidden
+    n = m + own
     sizes = [len(r.inputs) for r in reqs]
-    k, bmax, total = len(reqs), max(sizes), sum(sizes)
-    x = np.concatenate([r.inputs for r in reqs]).astype(np.float32, copy=False)
-    h0 = np.concatenate([r.state[0] for r in reqs])  # total x n x H
-    c0 = np.concatenate([r.state[1] for r in reqs])
+    total = sum(sizes)
+    d = reqs[0].inputs.shape[1]
+    x1 = np.empty((d + 1, total), dtype=np.float32)  # [x^T; 1]: the bias is a column
+    lo = 0
+    for r, b in zip(reqs, sizes, strict=True):
+        x1[:d, lo : lo + b] = r.inputs.T
+        lo += b
+    x1[d] = 1.0
+    if len(reqs) == 1:
+        h0, c0 = reqs[0].state
+    else:
+        h0 = np.concatenate([r.state[0] for r in reqs], axis=2)
+        c0 = np.concatenate([r.state[1] for r in reqs], axis=2)
+    h_new = np.empty((n, hh, total), dtype=np.float32)
+    c_new = np.empty((n, hh, total), dtype=np.float32)
+    y_all = np.empty((total, STEP_SIZE), dtype=np.float64)
     with torch.inference_mode():
-        x1 = torch.ones((total, x.shape[1] + 1))
-        x1[:, :-1] = torch.from_numpy(x)
-        th = torch.from_numpy(h0)
-        tc = torch.from_numpy(c0)
-        gates = []
+        tx = torch.from_numpy(x1)
+        th = torch.from_numpy(np.ascontiguousarray(h0))
+        g = torch.empty((n, 4 * hh, total))
         if m:
-            g = (x1 @ s0.w_in_sh).view(total, m, 4 * hh).transpose(0, 1)  # m x total x 4H
-            g = torch.baddbmm(g, th[:, :m].transpose(0, 1), s0.w_hh_sh)
-            gates.append(g)
-        pos = None
+            torch.mm(s0.w_in_sh, tx, out=g[:m].view(m * 4 * hh, total))
+            g[:m].baddbmm_(s0.w_hh_sh, th[:m])
         if own:
-            starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-            rows = np.concatenate([np.arange(n) for n in sizes])
-            walker = np.repeat(np.arange(k), sizes)
-            pos = torch.from_numpy(walker * bmax + rows)
-            w_in = torch.cat([s.w_in_own for s in stacks])  # type: ignore[union-attr]
-            w_hh = torch.cat([s.w_hh_own for s in stacks])  # type: ignore[union-attr]
-            xp = torch.zeros((k * bmax, x1.shape[1]))
-            xp[pos] = x1
-            hp = torch.zeros((k * bmax, hh))
-            hp[pos] = th[:, m]
-            go = torch.bmm(xp.view(k, bmax, -1), w_in)
-            go.baddbmm_(hp.view(k, bmax, hh), w_hh)
-            gates.append(go.view(k * bmax, 4 * hh)[pos][None])
-            del starts
-        g_all = torch.cat(gates) if len(gates) > 1 else gates[0]  # n x total x 4H
-        g4 = g_all.view(m + own, total, 4, hh)
-        gi = torch.sigmoid(g4[:, :, 0])
-        gf = torch.sigmoid(g4[:, :, 1])
-        gc = torch.tanh(g4[:, :, 2])
-        go_ = torch.sigmoid(g4[:, :, 3])
-        c = gf * tc.transpose(0, 1) + gi * gc  # n x total x H
-        h = go_ * torch.tanh(c)
-        hb = h.transpose(0, 1).contiguous()  # total x n x H
-        cb = c.transpose(0, 1).contiguous()
-        flat = hb.view(total, (m + own) * hh)
-        if k == 1:
-            y = torch.addmm(s0.b_out, flat, s0.w_out)
-        else:
-            wp = torch.stack([s.w_out for s in stacks])  # type: ignore[union-attr]
-            bp = torch.stack([s.b_out for s in stacks])  # type: ignore[union-attr]
-            if pos is None:
-                walker = np.repeat(np.arange(k), sizes)
-                rows = np.concatenate([np.arange(n) for n in sizes])
-                pos = torch.from_numpy(walker * bmax + rows)
-            fp = torch.zeros((k * bmax, flat.shape[1]))
-            fp[pos] = flat
-            yp = torch.baddbmm(bp[:, None, :], fp.view(k, bmax, -1), wp)
-            y = yp.view(k * bmax, STEP_SIZE)[pos]
-    yn = y.numpy().astype(np.float64)
-    hn, cn = hb.numpy(), cb.numpy()
+            lo = 0
+            for r, b in zip(reqs, sizes, strict=True):
+                s = r.handle.stack
+                assert s is not None
+                part = torch.mm(s.w_in_own, tx[:, lo : lo + b])
+                part.addmm_(s.w_hh_own, th[m, :, lo : lo + b])
+                g[m, :, lo : lo + b] = part
+                lo += b
+        g4 = g.view(n, 4, hh, total)
+        g4[:, :2].sigmoid_()
+        gi, gf, gc, go = g4.unbind(1)  # PyTorch's gate order: input, forget, cell, output
+        gc.tanh_()
+        go.sigmoid_()
+        c = torch.from_numpy(c_new)
+        torch.mul(gf, torch.from_numpy(np.ascontiguousarray(c0)), out=c)
+        c.addcmul_(gi, gc)
+        h = torch.from_numpy(h_new)
+        torch.tanh(c, out=h)
+        h.mul_(go)
+        flat = h.view(n * hh, total)
+        lo = 0
+        for r, b in zip(reqs, sizes, strict=True):
+            s = r.handle.stack
+            assert s is not None
+            y = torch.addmm(s.b_out, s.w_out, flat[:, lo : lo + b])  # 3 x b, normalized
+            y_all[lo : lo + b] = y.numpy().T * s.out_std + s.out_mean
+            lo += b
     out: list[tuple[np.ndarray, State]] = []
     lo = 0
-    for r, n in zip(reqs, sizes, strict=True):
-        s = r.handle.stack
-        assert s is not None
-        out.append((yn[lo : lo + n] * s.out_std + s.out_mean, (hn[lo : lo + n], cn[lo : lo + n])))
-        lo += n
+    for b in sizes:
+        out.append((y_all[lo : lo + b], (h_new[:, :, lo : lo + b], c_new[:, :, lo : lo + b])))
+        lo += b
     return out
 
 
@@ -410,15 +470,15 @@ def step_once(
     then keeps the old ones, for a last step nothing continues from)."""
     model = handle.model
     inp = _step_inputs(cur.last_step, action, cur.features)
-    out, st = yield StepRequest(handle, inp, cur.state)
-    x, y, a, beta = integrate_step(
-        model, out, cur.pose[:, 0], cur.pose[:, 1], cur.pose[:, 2], cur.beta
+    p = cur.pose
+    fn = features_fn if features and model.spec.n_features else None
+    m = yield MoveRequest(
+        handle, inp, cur.state, p[:, 0], p[:, 1], p[:, 2], cur.beta, cur.floor, fn
     )
-    if features and features_fn is not None and model.spec.n_features:
-        feats = yield FeaturesRequest(features_fn, x, y, a, cur.floor)
-    else:
-        feats = cur.features
-    return Cursor(st, out, np.stack([x, y, a], axis=1), beta, cur.floor, feats)
+    feats = cur.features if m.features is None else m.features
+    return Cursor(
+        m.state, m.out, np.stack([m.x, m.y, m.heading_rad], axis=1), m.beta, cur.floor, feats
+    )
 
 
 def rollout_tree(
@@ -446,15 +506,24 @@ def rollout_tree(
         key = node * v + seqs[:, j]
         uniq, inv = np.unique(key, return_inverse=True)
         parent, act = uniq // v, uniq % v
-        if j > 0 and recompute:
-            assert features_fn is not None
-            feat = yield FeaturesRequest(features_fn, x, y, a, np.repeat(floor, len(x)))
         held = j == 0 or not recompute  # the cursor's own surroundings (one row)
         inp = _step_inputs(prev[parent], vocab[act], feat[0 * parent if held else parent])
-        out, st = yield StepRequest(handle, inp, take_state(st, parent))
-        x, y, a, beta = integrate_step(model, out, x[parent], y[parent], a[parent], beta[parent])
+        fn = features_fn if recompute and j < length - 1 else None
+        m = yield MoveRequest(
+            handle,
+            inp,
+            gather_state(handle, st, parent),
+            x[parent],
+            y[parent],
+            a[parent],
+            beta[parent],
+            np.repeat(floor, len(parent)),
+            fn,
+        )
+        st, prev, x, y, a, beta = m.state, m.out, m.x, m.y, m.heading_rad, m.beta
+        if m.features is not None:
+            feat = m.features
         pose[:, j + 1, 0], pose[:, j + 1, 1], pose[:, j + 1, 2] = x[inv], y[inv], a[inv]
-        prev = out
         node = inv
         rows += len(uniq)
     return TreeRollout(pose, rows)

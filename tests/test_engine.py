@@ -1,0 +1,162 @@
+"""The guided-walk engine and batched planning: a batch of one is the walk alone, NavCog's
+walks are the same batched or not, requests served together equal requests served alone,
+prefix-shared rollouts equal plain ones, and a walk's copy goes on on its own."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from pingnav.dynamics.base import take_state
+from pingnav.dynamics.rollout import Cursor, History, rollout_from, warm_start
+from pingnav.engine.batch import run_lockstep
+from pingnav.experiments.navigation import (
+    ROUTE_NAMES,
+    BatchTask,
+    NavigationConfig,
+    TrialTask,
+    fresh_experts,
+    new_walk,
+    run_batch,
+    run_trial,
+    train_models,
+)
+from pingnav.mdp.vocabulary import encode_vocabulary
+from pingnav.planning.batch import (
+    StepRequest,
+    drive,
+    execute,
+    prepare,
+    rollout_tree,
+    to_executor_state,
+    warm_start_steps,
+)
+from pingnav.planning.mpc import MPCConfig
+
+SMALL = NavigationConfig(
+    trials=3,
+    cohort_users=2,
+    model_updates=20,
+    mpc=MPCConfig(horizon_steps=10, n_candidates=16),
+    max_time_s=60.0,
+    workers=1,
+)
+KEYS = ("reward", "on_path_fraction", "large_deviations", "arrived", "n_instructions")
+
+
+@pytest.fixture(scope="module")
+def models() -> dict[str, object]:
+    return train_models(SMALL)
+
+
+def _walk(models: dict[str, object], i: int, policy: str) -> object:
+    return new_walk(i, policy, SMALL, models, ROUTE_NAMES[i % 3])[0]
+
+
+def test_a_batch_of_one_is_the_walk_alone(models: dict[str, object]) -> None:
+    for policy in ("ping", "mpc_agnostic", "navcog"):
+        alone = _walk(models, 1, policy).run()  # type: ignore[attr-defined]
+        (batched,) = run_lockstep([_walk(models, 1, policy)], execute)  # type: ignore[list-item]
+        assert np.array_equal(alone.true, batched.true), policy
+        assert np.array_equal(alone.est, batched.est), policy
+        assert alone.events == batched.events, policy
+
+
+def test_navcog_walks_are_the_same_batched_or_not(models: dict[str, object]) -> None:
+    pairs = [(i, p) for i in range(2) for p in ("navcog", "ping")]
+    batched = run_batch(BatchTask(pairs, SMALL, models))
+    for (i, p), row in zip(pairs, batched, strict=True):
+        alone = run_trial(TrialTask(i, p, SMALL, models))
+        if p == "navcog":
+            assert row["_log"] == alone["_log"], (i, p)
+        # planners served together differ at most by the rounding of batched products;
+        # on these walks that changes no decision
+        assert {k: row[k] for k in KEYS} == {k: alone[k] for k in KEYS}, (i, p)
+
+
+def test_experts_of_many_walkers_step_together_as_alone(models: dict[str, object]) -> None:
+    a, b = fresh_experts(models), fresh_experts(models)
+    with torch.no_grad():  # b adapted: its own new-user model and combiner differ
+        for p in b.trainable():
+            p.add_(0.05 * torch.randn(p.shape, generator=torch.Generator().manual_seed(3)))
+    rng = np.random.default_rng(0)
+    xa = rng.standard_normal((5, a.input_size)).astype(np.float32)
+    xb = rng.standard_normal((3, b.input_size)).astype(np.float32)
+    sa = tuple(0.1 * rng.standard_normal(s.shape).astype(np.float32) for s in a.initial_state(5))
+    sb = tuple(0.1 * rng.standard_normal(s.shape).astype(np.float32) for s in b.initial_state(3))
+    ya, sa2 = a.step(xa, sa)
+    yb, sb2 = b.step(xb, sb)
+    ha, hb = prepare(a), prepare(b)
+    assert ha.group == hb.group and ha.stack is not None
+    (ra, rb) = execute(
+        [
+            StepRequest(ha, xa, to_executor_state(ha, sa)),
+            StepRequest(hb, xb, to_executor_state(hb, sb)),
+        ]
+    )
+    assert np.allclose(ra[0], ya, atol=1e-5) and np.allclose(rb[0], yb, atol=1e-5)
+    assert np.allclose(ra[1][0], to_executor_state(ha, sa2)[0], atol=1e-5)
+    assert np.allclose(rb[1][1], to_executor_state(hb, sb2)[1], atol=1e-5)
+
+
+@pytest.mark.parametrize("which", ["agnostic", "experts"])
+def test_prefix_shared_rollout_equals_the_plain_one(models: dict[str, object], which: str) -> None:
+    from pingnav.building.default import default_building
+    from pingnav.dynamics.spec import SurroundingsEncoder
+
+    model = models["agnostic"] if which == "agnostic" else fresh_experts(models)
+    plan = default_building()
+    enc = SurroundingsEncoder.shared(plan, model.spec)  # type: ignore[attr-defined]
+    rng = np.random.default_rng(1)
+    t = np.arange(9) * 0.5
+    pose = np.stack([1.0 + 0.6 * t, 0.2 * np.sin(t), 0.1 * np.cos(t)], axis=1)[None]
+    vocab = encode_vocabulary()
+    hist = History(pose, vocab[np.zeros((1, 8), dtype=int)], np.array([0.0]), np.array([1]))
+    seqs = np.zeros((12, 6), dtype=np.int64)  # re-timings of one instruction, and repeats
+    seqs[np.arange(12), rng.integers(0, 6, 12)] = rng.integers(1, len(vocab), 12)
+    seqs[6:] = seqs[:6]
+    cur = warm_start(model, hist, enc)  # type: ignore[arg-type]
+    plain = rollout_from(
+        model,  # type: ignore[arg-type]
+        Cursor(
+            take_state(cur.state, np.zeros(12, dtype=int)),
+            np.repeat(cur.last_step, 12, 0),
+            np.repeat(cur.pose, 12, 0),
+            np.repeat(cur.beta, 12, 0),
+            np.repeat(cur.floor, 12, 0),
+            np.repeat(cur.features, 12, 0),
+        ),
+        vocab[seqs],
+        enc,
+    )
+    handle = prepare(model)  # type: ignore[arg-type]
+    cur2 = drive(warm_start_steps(handle, hist, enc))
+    tree = drive(rollout_tree(handle, cur2, seqs, vocab, enc))
+    assert np.allclose(tree.pose, plain.pose, atol=1e-4)
+    assert tree.rows < 12 * 6  # the repeated half and the shared prefixes are stepped once
+
+
+def test_a_copy_goes_on_on_its_own(models: dict[str, object]) -> None:
+    walk = _walk(models, 0, "navcog")
+    for _ in range(40):
+        walk.step()  # type: ignore[attr-defined]
+    same = walk.copy()  # type: ignore[attr-defined]
+    fresh = walk.copy(np.random.SeedSequence(99))  # type: ignore[attr-defined]
+    for w in (walk, same, fresh):
+        for _ in range(60):
+            w.step()
+    a, b, c = walk.log(), same.log(), fresh.log()  # type: ignore[attr-defined]
+    assert np.array_equal(a.true, b.true)  # the same streams: the same future
+    assert not np.array_equal(a.true, c.true)  # fresh noise: another future
+    assert np.array_equal(a.true[:41], c.true[:41])  # the shared past
+    assert walk.plan is fresh.plan  # type: ignore[attr-defined]
+
+
+def test_unbatched_config_runs_the_reference_path(models: dict[str, object]) -> None:
+    cfg = dataclasses.replace(SMALL, trials=1, batch=False)
+    rows = run_batch(BatchTask([(0, "mpc_agnostic")], cfg, models))
+    ref = run_trial(TrialTask(0, "mpc_agnostic", cfg, models))
+    assert {k: rows[0][k] for k in KEYS} == {k: ref[k] for k in KEYS}
