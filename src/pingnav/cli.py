@@ -12,7 +12,39 @@ from typing import Any
 import click
 
 from pingnav import __version__
-from pingnav.errors import PingnavError
+from pingnav.errors import PingnavError, os_error_message
+
+SEED = click.IntRange(0, 2**63 - 1)
+"""Seeds: numpy's SeedSequence takes non-negative integers."""
+WORKERS = click.IntRange(1, 512)
+
+
+def count(most: int) -> click.IntRange:
+    """A count option: at least 1 and at most ``most`` (a guard against typos)."""
+    return click.IntRange(1, most)
+
+
+class Finite(click.ParamType):
+    """A finite float in (lo, hi] (or (lo, hi) with ``max_open``): NaN and inf refused."""
+
+    name = "float"
+
+    def __init__(self, lo: float, hi: float, *, max_open: bool = False) -> None:
+        self.lo, self.hi, self.max_open = lo, hi, max_open
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> float:
+        import math
+
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        close = ")" if self.max_open else "]"
+        ok = math.isfinite(v) and v > self.lo and (v < self.hi if self.max_open else v <= self.hi)
+        if not ok:
+            self.fail(f"{value} is not in the range ({self.lo:g}, {self.hi:g}{close}", param, ctx)
+        return v
+
 
 MAP_HELP = (
     "MAP is a native pingnav .geojson, a HULOP MapService features file or folder "
@@ -41,6 +73,64 @@ def runner_options(f: Any) -> Any:
     )(f)
 
 
+# ---------------------------------------------------------------------------- outputs
+_FINAL: dict[Path, Path] = {}
+
+
+def shown(out: Path) -> Path:
+    """The folder the user named, for messages, while a run writes into its temporary
+    sibling (see :func:`writes_folder`)."""
+    return _FINAL.get(out, out)
+
+
+def writes_folder(*, in_place: bool = False) -> Any:
+    """The output-folder policy of a command with ``--out FOLDER`` (:func:`pingnav.fsio.
+    output_dir`): adds ``--force``; the command runs with ``out`` set to an empty temporary
+    sibling renamed over FOLDER when it succeeds (``in_place``: resumable runs write into
+    FOLDER itself). With no ``--out`` given, nothing is wrapped."""
+
+    def deco(f: Any) -> Any:
+        import functools
+
+        @functools.wraps(f)
+        def wrapper(*args: Any, force: bool, **kw: Any) -> Any:
+            from pingnav.fsio import output_dir
+
+            if kw.get("out") is None:
+                return f(*args, **kw)
+            final = kw["out"]
+            with output_dir(final, force=force, in_place=in_place) as tmp:
+                kw["out"] = tmp
+                _FINAL[tmp] = final
+                try:
+                    return f(*args, **kw)
+                finally:
+                    _FINAL.pop(tmp, None)
+
+        return click.option(
+            "--force",
+            is_flag=True,
+            help="Replace --out even when it is a non-empty folder pingnav did not make.",
+        )(wrapper)
+
+    return deco
+
+
+def writes_file(f: Any) -> Any:
+    """A command with ``--out FILE``: refuse a FILE that cannot be one before any work
+    (a folder, or a path under a file); the file itself is written atomically."""
+    import functools
+
+    @functools.wraps(f)
+    def wrapper(*args: Any, **kw: Any) -> Any:
+        from pingnav.fsio import check_output_file
+
+        check_output_file(kw["out"])
+        return f(*args, **kw)
+
+    return wrapper
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="pingnav")
 def cli() -> None:
@@ -49,6 +139,7 @@ def cli() -> None:
 
 # ---------------------------------------------------------------------------- demo
 @cli.command()
+@writes_folder()
 @click.option(
     "--out",
     type=click.Path(path_type=Path),
@@ -60,7 +151,7 @@ def cli() -> None:
     "--fresh", is_flag=True, help="Ignore the cache: regenerate the cohort, retrain the experts."
 )
 @click.option(
-    "--seed", type=int, default=2018, show_default=True, help="Seed of the new simulated user."
+    "--seed", type=SEED, default=2018, show_default=True, help="Seed of the new simulated user."
 )
 @click.option(
     "--route",
@@ -89,7 +180,6 @@ def demo(out: Path, fresh: bool, seed: int, route_name: str, quick: bool) -> Non
     from pingnav.experiments.demo import DemoConfig, run_demo
     from pingnav.experiments.runner import limit_threads
 
-    _check_out_dir(out)
     limit_threads(1)  # the planner's batches are small: more threads only contend
     cfg = DemoConfig(user_seed=seed, route=route_name)
     if quick:
@@ -113,15 +203,11 @@ def demo(out: Path, fresh: bool, seed: int, route_name: str, quick: bool) -> Non
             f"{ad[-1]:.2f} m after {len(ad) - 1} updates"
         )
     click.echo(f"cache: {m['cache']}; took {m['seconds']['total']:.0f} s")
-    click.echo(f"report: {out / 'report.html'}")
-
-
-def _check_out_dir(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise click.BadParameter(f"{out} is a file, not a folder", param_hint="--out")
+    click.echo(f"report: {shown(out) / 'report.html'}")
 
 
 @cli.command()
+@writes_folder(in_place=True)
 @click.option(
     "--out",
     type=click.Path(path_type=Path),
@@ -136,9 +222,9 @@ def _check_out_dir(out: Path) -> None:
     default=None,
     help="Comma-separated stages to run (default: all); finished stages are always reused.",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of every stage.")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Root seed of every stage.")
 @click.option(
-    "--workers", type=int, default=2, show_default=True, help="Worker processes per experiment."
+    "--workers", type=WORKERS, default=2, show_default=True, help="Worker processes per experiment."
 )
 @runner_options
 def reproduce(
@@ -165,9 +251,6 @@ def reproduce(
     from pingnav.experiments.reproduce import ReproduceConfig, run_reproduce
     from pingnav.experiments.runner import make_runner
 
-    _check_out_dir(out)
-    if workers < 1:
-        raise click.BadParameter("must be at least 1", param_hint="--workers")
     cfg = ReproduceConfig(quick=quick, seed=seed, workers=workers, shared_data=_default_data())
     names = None if stages is None else [x.strip() for x in stages.split(",") if x.strip()]
     with (
@@ -184,6 +267,7 @@ def building() -> None:
 
 
 @building.command("show")
+@writes_file
 @click.argument("map_spec", metavar="[MAP]", required=False, default="default")
 @click.option(
     "--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="PNG or SVG file."
@@ -194,7 +278,11 @@ def building() -> None:
     "--route", "route_name", help="A named route of the default building (route1, route2, route3)."
 )
 @click.option(
-    "--floor", "floors", type=int, multiple=True, help="Draw only this floor (repeatable)."
+    "--floor",
+    "floors",
+    type=click.IntRange(-1000, 1000),
+    multiple=True,
+    help="Draw only this floor (repeatable).",
 )
 @click.option("--no-beacons", is_flag=True, help="Leave the BLE beacons out.")
 @click.option("--strict", is_flag=True, help="HULOP maps: fail on the first inconsistency.")
@@ -271,6 +359,7 @@ def building_info(map_spec: str, as_json: bool, strict: bool) -> None:
 
 
 @building.command("convert")
+@writes_file
 @click.argument("map_spec", metavar="MAP")
 @click.option(
     "--out",
@@ -354,6 +443,7 @@ def route(
 
 # ---------------------------------------------------------------------------- simulate
 @cli.command()
+@writes_folder()
 @click.option(
     "--route",
     "route_name",
@@ -363,7 +453,7 @@ def route(
 )
 @click.option(
     "--seed",
-    type=int,
+    type=SEED,
     default=0,
     show_default=True,
     help="Root seed of the walker, its sensors and the localizer.",
@@ -378,7 +468,7 @@ def route(
 @click.option(
     "--max-time",
     "max_time_s",
-    type=float,
+    type=Finite(0.0, 86_400.0),
     default=900.0,
     show_default=True,
     help="Give up after this many simulated seconds.",
@@ -401,8 +491,6 @@ def simulate(route_name: str, seed: int, population: str, max_time_s: float, out
     from pingnav.experiments.simulate import SimulateConfig, run_simulate
     from pingnav.simulation import WalkConfig
 
-    if max_time_s <= 0:
-        raise click.BadParameter("must be positive", param_hint="--max-time")
     cfg = SimulateConfig(
         route=route_name, seed=seed, population=population, walk=WalkConfig(max_time_s=max_time_s)
     )
@@ -410,7 +498,7 @@ def simulate(route_name: str, seed: int, population: str, max_time_s: float, out
     click.echo(
         f"{route_name}, seed {seed}: {m['duration_s']:.1f} s, walked {m['path_length_m']:.1f} m, "
         f"arrived {m['arrived']}, localization error {m['localization_error_mean_m']:.2f} m, "
-        f"{m['n_instructions']} instructions; outputs in {out}"
+        f"{m['n_instructions']} instructions; outputs in {shown(out)}"
     )
 
 
@@ -421,24 +509,25 @@ def cohort() -> None:
 
 
 @cohort.command("generate")
+@writes_folder()
 @click.option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     required=True,
     help="Dataset folder to write.",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of the cohort.")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Root seed of the cohort.")
 @click.option(
     "--users",
     "n_users",
-    type=int,
+    type=count(10_000),
     default=9,
     show_default=True,
     help="Number of users (one guide-dog user among them).",
 )
 @click.option(
     "--repeats",
-    type=int,
+    type=count(100),
     default=None,
     help="Times each user walks the route sequence (1, 2, 3, 1, 2); default 1.",
 )
@@ -459,12 +548,8 @@ def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> 
     from pingnav.data.schema import save_dataset
     from pingnav.fsio import plain, write_json_atomic
 
-    if n_users < 1:
-        raise click.BadParameter("must be at least 1", param_hint="--users")
     cfg = CohortConfig(seed=seed, n_users=n_users, guide_dog_users=1 if n_users >= 2 else 0)
     if repeats is not None:
-        if repeats < 1:
-            raise click.BadParameter("must be at least 1", param_hint="--repeats")
         cfg = dataclasses.replace(cfg, repeats=repeats)
     with tqdm(total=cfg.n_users * cfg.repeats * len(cfg.routes), unit="walk", disable=None) as bar:
 
@@ -480,6 +565,7 @@ def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> 
 
 # ---------------------------------------------------------------------------- analyze
 @cli.command()
+@writes_folder()
 @click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
 @click.option(
     "--out",
@@ -497,12 +583,18 @@ def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> 
 @click.option(
     "--window",
     "window_s",
-    type=float,
+    type=Finite(0.0, 120.0),
     default=6.0,
     show_default=True,
     help="Window after instruction onset [s].",
 )
-@click.option("--alpha", type=float, default=0.05, show_default=True, help="Significance level.")
+@click.option(
+    "--alpha",
+    type=Finite(0.0, 1.0, max_open=True),
+    default=0.05,
+    show_default=True,
+    help="Significance level.",
+)
 def analyze(dataset: Path, out: Path, pose: str, window_s: float, alpha: float) -> None:
     """The paper's formative analysis of how users differ, on DATASET (a dataset folder).
 
@@ -518,7 +610,7 @@ def analyze(dataset: Path, out: Path, pose: str, window_s: float, alpha: float) 
     ds = load_dataset(dataset)
     m = run_formative(ds, out, pose=pose, window_s=window_s, alpha=alpha)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
-    click.echo(f"{m['n_users']} users, {m['n_turns']['found']} turns; outputs in {out}")
+    click.echo(f"{m['n_users']} users, {m['n_turns']['found']} turns; outputs in {shown(out)}")
 
 
 # ---------------------------------------------------------------------------- benchmark
@@ -528,6 +620,7 @@ def benchmark() -> None:
 
 
 @benchmark.command("prediction")
+@writes_folder()
 @click.argument("dataset")
 @click.option(
     "--out",
@@ -548,13 +641,17 @@ def benchmark() -> None:
     help="loo: leave one user out, horizons 5/10/20 s; standard: ETH/UCY leave one scene "
     "out, 8 observed, 12 predicted at 0.4 s.",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed.")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Root seed.")
 @click.option(
-    "--workers", type=int, default=2, show_default=True, help="Folds run in this many processes."
+    "--workers",
+    type=WORKERS,
+    default=2,
+    show_default=True,
+    help="Folds run in this many processes.",
 )
 @click.option(
     "--updates",
-    type=int,
+    type=count(1_000_000),
     default=None,
     help="SGD updates per LSTM fit (default 1500; --quick: 100).",
 )
@@ -597,8 +694,6 @@ def benchmark_prediction(
     if quick:
         cfg = cfg.quick()
     if updates is not None:
-        if updates < 1:
-            raise click.BadParameter("must be at least 1", param_hint="--updates")
         cfg = dataclasses.replace(cfg, lstm_updates=updates)
     if protocol == "standard" and dataset != "ethucy":
         raise click.BadParameter("the standard protocol is for 'ethucy'", param_hint="--protocol")
@@ -611,7 +706,7 @@ def benchmark_prediction(
     ):
         run_prediction(ts, plan, cfg, out, runner=runner, progress=tick, dataset_info=info)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
-    click.echo(f"outputs in {out}")
+    click.echo(f"outputs in {shown(out)}")
 
 
 # ---------------------------------------------------------------------------- experiment
@@ -621,6 +716,7 @@ def experiment() -> None:
 
 
 @experiment.command("adaptation")
+@writes_folder()
 @click.argument("dataset")
 @click.option(
     "--out",
@@ -633,9 +729,13 @@ def experiment() -> None:
     default=None,
     help="Comma-separated schemes (default: scratch,finetune,finetune_mh,experts,experts_ns).",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed.")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Root seed.")
 @click.option(
-    "--workers", type=int, default=2, show_default=True, help="Folds run in this many processes."
+    "--workers",
+    type=WORKERS,
+    default=2,
+    show_default=True,
+    help="Folds run in this many processes.",
 )
 @click.option(
     "--quick",
@@ -678,8 +778,6 @@ def experiment_adaptation(
         )
     if quick:
         cfg = cfg.quick()
-    if workers < 1:
-        raise click.BadParameter("must be at least 1", param_hint="--workers")
     ds, plan, info = open_dataset(dataset, _default_data(), seed=seed, weallwalk_groups=("WC",))
     spec = FeatureSpec(surroundings="obstacles" if plan is not None else "none")
     ts = build_transitions(ds, spec, plan)
@@ -689,38 +787,51 @@ def experiment_adaptation(
     ):
         run_adaptation(ts, plan, cfg, out, runner=runner, progress=tick, dataset_info=info)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
-    click.echo(f"outputs in {out}")
+    click.echo(f"outputs in {shown(out)}")
 
 
 @experiment.command("navigation")
+@writes_folder()
 @click.option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     required=True,
     help="Folder for metrics.json, report.md, navigation.png, example_trials.png.",
 )
-@click.option("--trials", type=int, default=100, show_default=True, help="Walkers.")
+@click.option("--trials", type=count(100_000), default=100, show_default=True, help="Walkers.")
 @click.option(
     "--policies",
     default=None,
     help="Comma-separated policies (default: navcog,mpc_agnostic,ping).",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of the trials.")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Root seed of the trials.")
 @click.option(
-    "--workers", type=int, default=2, show_default=True, help="Trials run in this many processes."
+    "--workers",
+    type=WORKERS,
+    default=2,
+    show_default=True,
+    help="Trials run in this many processes.",
 )
 @click.option(
     "--updates",
-    type=int,
+    type=count(1_000_000),
     default=1500,
     show_default=True,
     help="SGD updates of the person-agnostic model and of each expert.",
 )
 @click.option(
-    "--candidates", type=int, default=128, show_default=True, help="MPC candidates per decision."
+    "--candidates",
+    type=count(100_000),
+    default=128,
+    show_default=True,
+    help="MPC candidates per decision.",
 )
 @click.option(
-    "--horizon", type=int, default=40, show_default=True, help="MPC horizon [0.5 s steps]."
+    "--horizon",
+    type=count(10_000),
+    default=40,
+    show_default=True,
+    help="MPC horizon [0.5 s steps].",
 )
 @runner_options
 def experiment_navigation(
@@ -749,8 +860,6 @@ def experiment_navigation(
     from pingnav.experiments.runner import make_runner
     from pingnav.planning.mpc import MPCConfig
 
-    if min(trials, workers, updates) < 1:
-        raise click.BadParameter("trials, workers and updates must be at least 1")
     try:
         mpc = MPCConfig(horizon_steps=horizon, n_candidates=candidates)
     except ValueError as e:
@@ -768,7 +877,7 @@ def experiment_navigation(
     ):
         run_navigation(cfg, out, runner=runner, progress=tick)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
-    click.echo(f"outputs in {out}")
+    click.echo(f"outputs in {shown(out)}")
 
 
 # ---------------------------------------------------------------------------- sweep
@@ -804,7 +913,7 @@ def _sweep_out(f: Any) -> Any:
         "points already there are not run again.",
     )(f)
     return click.option(
-        "--workers", type=int, default=2, show_default=True, help="Points run at once (local)."
+        "--workers", type=WORKERS, default=2, show_default=True, help="Points run at once (local)."
     )(f)
 
 
@@ -814,7 +923,6 @@ def _run_sweep(kind: str, base: Any, grid: tuple[str, ...], out: Path, runner_ki
     from pingnav.experiments.runner import make_runner
     from pingnav.experiments.sweep import parse_grid, resolve_grid, run_sweep
 
-    _check_out_dir(out)
     typed = resolve_grid(kind, base, parse_grid(grid))
     with (
         make_runner(runner_kind, workers=workers, address=ray_address) as runner,
@@ -822,10 +930,11 @@ def _run_sweep(kind: str, base: Any, grid: tuple[str, ...], out: Path, runner_ki
     ):
         m = run_sweep(kind, base, typed, out, data=data, runner=runner, progress=tick)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
-    click.echo(f"{m['ran']} points ran, {m['reused']} reused; outputs in {out}")
+    click.echo(f"{m['ran']} points ran, {m['reused']} reused; outputs in {shown(out)}")
 
 
 @sweep.command("prediction")
+@writes_folder(in_place=True)
 @click.argument("dataset")
 @_sweep_options("hidden, layers, lr")
 @click.option(
@@ -834,9 +943,16 @@ def _run_sweep(kind: str, base: Any, grid: tuple[str, ...], out: Path, runner_ki
     show_default=True,
     help="Comma-separated models run at every point; the figure is the first one's.",
 )
-@click.option("--updates", type=int, default=None, help="SGD updates per LSTM fit (default 1500).")
-@click.option("--folds", type=int, default=None, help="Run only the first folds (tests).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed.")
+@click.option(
+    "--updates",
+    type=count(1_000_000),
+    default=None,
+    help="SGD updates per LSTM fit (default 1500).",
+)
+@click.option(
+    "--folds", type=count(100_000), default=None, help="Run only the first folds (tests)."
+)
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Root seed.")
 @runner_options
 def sweep_prediction(
     dataset: str,
@@ -862,8 +978,6 @@ def sweep_prediction(
     from pingnav.experiments.prediction import PredictionConfig, spec_for
 
     names = tuple(m.strip() for m in models.split(",") if m.strip())
-    if (updates is not None and updates < 1) or (folds is not None and folds < 1):
-        raise click.BadParameter("must be at least 1", param_hint="--updates/--folds")
     base = PredictionConfig(models=names, seed=seed, workers=1, max_folds=folds)
     if updates is not None:
         base = dataclasses.replace(base, lstm_updates=updates)
@@ -873,8 +987,11 @@ def sweep_prediction(
 
 
 @sweep.command("navigation")
+@writes_folder(in_place=True)
 @_sweep_options("horizon_steps, n_candidates")
-@click.option("--trials", type=int, default=100, show_default=True, help="Walkers per point.")
+@click.option(
+    "--trials", type=count(100_000), default=100, show_default=True, help="Walkers per point."
+)
 @click.option(
     "--policies",
     default=None,
@@ -882,13 +999,15 @@ def sweep_prediction(
 )
 @click.option(
     "--model-updates",
-    type=int,
+    type=count(1_000_000),
     default=1500,
     show_default=True,
     help="SGD updates of the person-agnostic model and of each expert.",
 )
-@click.option("--cohort-users", type=int, default=9, show_default=True, help="Users of the cohort.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Root seed of the trials.")
+@click.option(
+    "--cohort-users", type=count(10_000), default=9, show_default=True, help="Users of the cohort."
+)
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Root seed of the trials.")
 @runner_options
 def sweep_navigation(
     grid: tuple[str, ...],
@@ -910,8 +1029,6 @@ def sweep_navigation(
 
     from pingnav.experiments.navigation import NavigationConfig
 
-    if min(trials, model_updates, cohort_users) < 1:
-        raise click.BadParameter("trials, model updates and cohort users must be at least 1")
     base = NavigationConfig(
         trials=trials, seed=seed, workers=1, model_updates=model_updates, cohort_users=cohort_users
     )
@@ -973,6 +1090,7 @@ def walkers() -> None:
 
 
 @walkers.command("calibrate")
+@writes_folder()
 @click.option(
     "--weallwalk",
     "root",
@@ -983,12 +1101,12 @@ def walkers() -> None:
 @click.option(
     "--n",
     "n_sim",
-    type=int,
+    type=click.IntRange(2, 1000),
     default=9,
     show_default=True,
     help="Simulated cane walkers to compare.",
 )
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
 def walkers_calibrate(root: Path | None, n_sim: int, seed: int, out: Path) -> None:
     """Compare simulated cane walkers with WeAllWalk's real cane users: cadence, speed,
@@ -999,8 +1117,6 @@ def walkers_calibrate(root: Path | None, n_sim: int, seed: int, out: Path) -> No
     root = root or _default_data("weallwalk")
     if not (root / "xml").is_dir():
         raise PingnavError(f"{root}: not a WeAllWalk folder (no xml/ inside)")
-    if n_sim < 1:
-        raise click.BadParameter("must be at least 1", param_hint="--n")
     run_calibration(root, out, seed=seed, n_sim_walkers=n_sim)
     click.echo((out / "calibration.md").read_text(encoding="utf-8"))
 
@@ -1012,6 +1128,7 @@ def sensing() -> None:
 
 
 @sensing.command("fit-ble")
+@writes_folder()
 @click.argument("mapdata", type=click.Path(dir_okay=False, path_type=Path), required=False)
 @click.option(
     "--out", type=click.Path(file_okay=False, path_type=Path), help="Folder for metrics.json."
@@ -1041,6 +1158,7 @@ def data() -> None:
 
 
 @data.command("import")
+@writes_folder()
 @click.argument("kind", type=click.Choice(["pingmat", "ethucy", "weallwalk", "csv"]))
 @click.argument("src", type=click.Path(path_type=Path))
 @click.option(
@@ -1063,7 +1181,13 @@ def data() -> None:
     show_default=True,
     help="csv: the columns in order (t, person, x, y, heading, floor, - to skip).",
 )
-@click.option("--delimiter", default=",", show_default=True, help="csv: field delimiter.")
+@click.option(
+    "--delimiter",
+    default=",",
+    show_default=True,
+    callback=lambda _c, _p, v: _one_char(v, "--delimiter"),
+    help="csv: field delimiter (one character).",
+)
 @click.option(
     "--units",
     default="m",
@@ -1133,10 +1257,13 @@ def data_import(
             heading_units=heading_units,
         )
     save_dataset(ds, out)
-    click.echo(f"wrote {out}: {len(ds.users)} users, {len(ds.walks)} walks, {ds.n_samples} samples")
+    click.echo(
+        f"wrote {shown(out)}: {len(ds.users)} users, {len(ds.walks)} walks, {ds.n_samples} samples"
+    )
 
 
 @data.command("export")
+@writes_file
 @click.argument("kind", type=click.Choice(["pingmat"]))
 @click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
 @click.option(
@@ -1158,6 +1285,12 @@ def data_export(kind: str, dataset: Path, out: Path) -> None:
     ds = load_dataset(dataset)
     export_pingmat(ds, out)
     click.echo(f"wrote {out}: {len(ds.users)} participants, {len(ds.walks)} walks")
+
+
+def _one_char(value: str, option: str) -> str:
+    if len(value) != 1:
+        raise click.BadParameter(f"{value!r} is not one character", param_hint=f"'{option}'")
+    return value
 
 
 def _floors(floors: tuple[int, ...]) -> str:
@@ -1184,15 +1317,26 @@ def _route_for(plan: Any, start: str | None, goal: str | None, route_name: str |
     return plan_route(plan, start, goal)
 
 
+def _one_line(text: str) -> str:
+    return " ".join(line.strip() for line in text.splitlines() if line.strip())
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI; a user error prints one line and returns 2."""
     try:
         cli.main(args=argv, prog_name="pingnav", standalone_mode=False)
     except PingnavError as e:
-        click.echo(f"pingnav: error: {e}", err=True)
+        click.echo(f"pingnav: error: {_one_line(str(e))}", err=True)
         return 2
+    except OSError as e:  # the one place file-system errors become a message
+        click.echo(f"pingnav: error: {os_error_message(e)}", err=True)
+        return 2
+    except click.UsageError as e:
+        where = f" (see {e.ctx.command_path} --help)" if e.ctx is not None else ""
+        click.echo(f"pingnav: error: {_one_line(e.format_message())}{where}", err=True)
+        return e.exit_code
     except click.ClickException as e:
-        e.show()
+        click.echo(f"pingnav: error: {_one_line(e.format_message())}", err=True)
         return e.exit_code
     except click.exceptions.Abort as e:
         if isinstance(e.__cause__, KeyboardInterrupt):  # click turns Ctrl-C into Abort

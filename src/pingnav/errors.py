@@ -45,3 +45,14 @@ class NodeNotFound(RouteError):
 
 class NoRoute(RouteError):
     """The two ends are not connected in the corridor graph."""
+
+
+class OutputError(PingnavError):
+    """An output file or folder cannot be written where the user asked."""
+
+
+def os_error_message(e: OSError) -> str:
+    """One line for a file-system error: the path(s) and the reason."""
+    reason = e.strerror or str(e) or type(e).__name__
+    paths = [str(p) for p in (e.filename, e.filename2) if p is not None]
+    return ": ".join([" -> ".join(paths), reason] if paths else [reason])

@@ -1,19 +1,150 @@
 """Atomic file output: write beside the target, then rename over it.
 
 A failure part-way leaves the target as it was (absent or old), never half-written.
+Output folders follow one policy (:func:`output_dir`): a folder pingnav made carries a
+marker file and is replaced whole; a non-empty folder without the marker is refused
+unless forced; a run writes into a temporary sibling renamed over the target at the end.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from pingnav.errors import OutputError
+
+MARKER = ".pingnav-output"
+"""The file that marks a folder as written by pingnav (safe to replace)."""
+
+
+def _make_parents(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing parents; return the ones created, deepest first."""
+    made: list[Path] = []
+    p = folder
+    while not p.exists():
+        made.append(p)
+        if p.parent == p:
+            break
+        p = p.parent
+    if p.exists() and not p.is_dir():
+        raise OutputError("is a file, not a folder", file=p)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except BaseException:
+        _remove_made(made)
+        raise
+    return made
+
+
+def _remove_made(made: list[Path]) -> None:
+    for p in made:
+        with contextlib.suppress(OSError):
+            p.rmdir()
+
+
+def _absolute(target: str | Path) -> Path:
+    p = Path(os.path.abspath(Path(target).expanduser()))
+    if p.parent == p:
+        raise OutputError("cannot be the root of the file system", file=target)
+    return p
+
+
+def check_output_file(target: str | Path) -> Path:
+    """Refuse an output file path that cannot be one (a folder, or under a file)."""
+    p = _absolute(target)
+    if p.is_dir():
+        raise OutputError("is a folder; give a file name", file=target)
+    _check_ancestor(p)
+    return p
+
+
+def _check_ancestor(p: Path) -> None:
+    """Refuse ``p`` when its nearest existing ancestor is a file."""
+    anc = p.parent
+    while not anc.exists() and anc.parent != anc:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise OutputError("is a file, not a folder", file=anc)
+
+
+def check_output_dir(target: str | Path, *, force: bool = False) -> Path:
+    """The absolute path of output folder ``target``, refused (:class:`OutputError`) when
+    it is a file, lies under a file, is the working folder, or is a non-empty folder that
+    pingnav did not make (unless ``force``)."""
+    p = _absolute(target)
+    if p.exists() and not p.is_dir():
+        raise OutputError("is a file, not a folder", file=target)
+    _check_ancestor(p)
+    if p.is_dir():
+        if p == Path.cwd() or p in Path.cwd().parents:
+            raise OutputError("is the working folder (or holds it); give a new folder", file=target)
+        if not force and not (p / MARKER).is_file() and any(p.iterdir()):
+            raise OutputError(
+                "is a folder pingnav did not make and is not empty; "
+                "give a new folder or --force to replace it",
+                file=target,
+            )
+    return p
+
+
+def replace_dir(src: Path, target: Path) -> None:
+    """Move the finished folder ``src`` over ``target`` (replacing an old one whole)."""
+    if target.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+        os.replace(target, old / target.name)
+        os.replace(src, target)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(src, target)
+
+
+@contextmanager
+def output_dir(
+    target: str | Path, *, force: bool = False, in_place: bool = False
+) -> Iterator[Path]:
+    """The output folder of one run: yield an empty temporary sibling of ``target``; on
+    success mark it and rename it over ``target``; on any failure (or Ctrl-C) remove it,
+    with any parent folders made for it, so ``target`` stays as it was.
+
+    ``in_place`` is for resumable runs (their finished parts are reused): the same checks
+    and marker, but the run writes into ``target`` itself.
+    """
+    final = check_output_dir(target, force=force)
+    made = _make_parents(final.parent)
+    if in_place:
+        made = _make_parents(final) + made
+        try:
+            (final / MARKER).write_text("written by pingnav\n", encoding="utf-8")
+            yield final
+        except BaseException:
+            if not any(p for p in final.iterdir() if p.name != MARKER):
+                (final / MARKER).unlink(missing_ok=True)
+                _remove_made(made)
+            raise
+        return
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
+    except BaseException:
+        _remove_made(made)
+        raise
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())
+        yield tmp
+        (tmp / MARKER).write_text("written by pingnav\n", encoding="utf-8")
+        replace_dir(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        _remove_made(made)
+        raise
 
 
 @contextmanager
@@ -24,8 +155,14 @@ def atomic_path(target: str | Path) -> Iterator[Path]:
     suffix (matplotlib's ``savefig``) work unchanged.
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix, dir=target.parent)
+    made = _make_parents(target.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{target.name}.", suffix=target.suffix, dir=target.parent
+        )
+    except BaseException:
+        _remove_made(made)
+        raise
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -35,6 +172,7 @@ def atomic_path(target: str | Path) -> Iterator[Path]:
         os.replace(tmp_path, target)
     except BaseException:
         tmp_path.unlink(missing_ok=True)
+        _remove_made(made)
         raise
 
 

@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from pingnav.errors import PingnavError
+from pingnav.fsio import replace_dir
 from pingnav.mdp.actions import (
     DIRECTIONS,
     INSTRUCTION_TYPES,
@@ -260,14 +261,7 @@ def save_dataset(ds: Dataset, folder: str | Path) -> Path:
         for f in tmp.iterdir():
             with f.open("rb") as fh:
                 os.fsync(fh.fileno())
-        if folder.exists():
-            old = folder.with_name(f".{folder.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(folder, old)
-            os.replace(tmp, folder)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, folder)
+        replace_dir(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
