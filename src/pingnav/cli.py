@@ -1173,7 +1173,7 @@ def data() -> None:
     "--groups",
     default="WC,NA",
     show_default=True,
-    help="weallwalk: WC (long cane) and/or NA (sighted).",
+    help="weallwalk: WC (long cane), NA (sighted) and/or GD (guide dog).",
 )
 @click.option(
     "--columns",
@@ -1256,6 +1256,8 @@ def data_import(
             time_units=time_units,
             heading_units=heading_units,
         )
+    if not ds.walks:
+        raise PingnavError(f"the {kind} import yields no walks: nothing to write", file=src)
     save_dataset(ds, out)
     click.echo(
         f"wrote {shown(out)}: {len(ds.users)} users, {len(ds.walks)} walks, {ds.n_samples} samples"

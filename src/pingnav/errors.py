@@ -47,6 +47,16 @@ class NoRoute(RouteError):
     """The two ends are not connected in the corridor graph."""
 
 
+class ConfigError(PingnavError):
+    """A configuration field is out of its range (the CLI option checks the same)."""
+
+
+def check_field(ok: bool, field: str, value: object, expected: str) -> None:
+    """Raise :class:`ConfigError` naming ``field`` (and its CLI option) unless ``ok``."""
+    if not ok:
+        raise ConfigError(f"{value!r} is not {expected}", item=field)
+
+
 class OutputError(PingnavError):
     """An output file or folder cannot be written where the user asked."""
 

@@ -120,6 +120,8 @@ def import_ethucy(root: str | Path, files: Sequence[str] | None = None) -> Datas
     headings are taken from the direction of motion. No map.
     """
     root = Path(root)
+    if root.is_file():
+        raise DatasetError("is a file; ethucy takes the folder of .txt files", file=root)
     if not root.is_dir():
         raise DatasetError("no such folder", file=root)
     stems = list(files) if files is not None else sorted(p.stem for p in root.glob("*.txt"))
@@ -190,7 +192,7 @@ COMPASS_RAD = {
     "S": -math.pi / 2,
     "SE": -math.pi / 4,
 }
-WEALLWALK_STEP_M = {"WC": 0.6, "NA": 0.7}
+WEALLWALK_STEP_M = {"WC": 0.6, "NA": 0.7, "GD": 0.7}
 """Assumed step lengths [m]: long-cane users (WC) shorter than sighted walkers (NA, about
 0.7 m for sighted adults); WeAllWalk measures no positions."""
 
@@ -212,7 +214,13 @@ def import_weallwalk(
     pose is unknown. Each annotated turn segment becomes a turn instruction at its start
     (amount and direction from ``TurnInDegrees``). One user per subject and group.
     """
-    from pingnav.data.weallwalk import heading_track, list_walks, read_annotation, read_sensors
+    from pingnav.data.weallwalk import (
+        GROUPS,
+        heading_track,
+        list_walks,
+        read_annotation,
+        read_sensors,
+    )
     from pingnav.mdp.actions import Instruction
 
     root = Path(root)
@@ -224,8 +232,19 @@ def import_weallwalk(
         for r in list_walks(root)
         if r.group in groups and (subjects is None or r.subject in subjects)
     ]
+    unknown = [g for g in groups if g not in GROUPS]
+    if unknown:
+        raise DatasetError(
+            f"unknown group {unknown[0]!r} (WeAllWalk's groups: {', '.join(GROUPS)})",
+            item="--groups",
+        )
     if not refs:
         raise DatasetError("holds no walks of the subjects and groups asked for", file=root)
+    if all(r.sensor_path is None for r in refs):
+        raise DatasetError(
+            "holds no sensor logs for the walks asked for (sensor/iPhoneSensors_*.csv.gz)",
+            file=root / "sensor",
+        )
     skipped: list[str] = []
     for ref in refs:
         if ref.sensor_path is None:
@@ -278,7 +297,7 @@ def import_weallwalk(
                 {
                     "subject": ref.subject,
                     "group": ref.group,
-                    "aid": "long cane" if ref.group == "WC" else "none (sighted)",
+                    "aid": GROUPS[ref.group],
                     "notes": list(ann.subject_notes),
                 },
             )
@@ -297,7 +316,8 @@ def import_weallwalk(
         },
         assumptions=[
             f"positions by dead reckoning: every heel strike advances {steps_m['WC']} m (WC, "
-            f"cane users) or {steps_m['NA']} m (NA, sighted); no positions are measured",
+            f"cane users), {steps_m['NA']} m (NA, sighted) or {steps_m['GD']} m (GD, guide-dog "
+            "users, assumed as fast as sighted walkers); no positions are measured",
             "heading = the gyroscope's rotation rate about the vertical, integrated, aligned "
             "with the first segment's compass direction (E = +x, N = +y)",
             "each annotated turn segment = a turn instruction at its start (the walkers had "
@@ -345,6 +365,8 @@ def import_csv(
         raise DatasetError(f"unknown time unit {time_units!r} (s or ms)", file=path)
     if heading_units not in ("rad", "deg"):
         raise DatasetError(f"unknown heading unit {heading_units!r} (rad or deg)", file=path)
+    if path.is_dir():
+        raise DatasetError("is a folder, not a CSV file", file=path)
     try:
         raw = pd.read_csv(path, sep=delimiter, header=None, dtype=str, skip_blank_lines=True)
     except FileNotFoundError:
@@ -360,6 +382,8 @@ def import_csv(
     offset = 2 if has_header else 1
     if has_header:
         raw = raw.iloc[1:].reset_index(drop=True)
+    if raw.empty:
+        raise DatasetError("has a header but no data rows", file=path)
     raw.columns = [f"{c}_{i}" if c == "-" else c for i, c in enumerate(cols)]
     num: dict[str, np.ndarray] = {}
     for c in ("t", "x", "y", "heading", "floor"):

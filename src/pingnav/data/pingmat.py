@@ -106,6 +106,8 @@ def export_pingmat(ds: Dataset, path: str | Path, *, pixels_per_m: float = 5.0) 
             lxy.append(est[:, :2])
             lh.append(np.degrees(est[:, 2]))
             grid = np.arange(0.0, t[-1] + 1e-9, 1.0)
+            if grid[-1] < t[-1]:  # the last log sample needs ground truth at its time
+                grid = np.append(grid, t[-1])
             gt_t.append(clock + grid)
             gt_xy.append(
                 np.stack([np.interp(grid, t, true[:, 0]), np.interp(grid, t, true[:, 1])], axis=1)
@@ -193,8 +195,12 @@ def import_pingmat(path: str | Path) -> Dataset:
     orientation) and the true position interpolated from the 1 s ground truth (heading
     from its motion; nothing is interpolated across more than 1 s)."""
     path = Path(path)
+    if path.is_dir():
+        raise DatasetError("is a folder, not a data.mat file", file=path)
+    if not path.is_file():
+        raise DatasetError("no such file", file=path)
     try:
-        mat = scipy.io.loadmat(path, squeeze_me=True, struct_as_record=False)
+        mat = scipy.io.loadmat(path, squeeze_me=True, struct_as_record=False, appendmat=False)
     except FileNotFoundError:
         raise DatasetError("no such file", file=path) from None
     except Exception as e:  # scipy raises ValueError/TypeError/MatReadError on bad files
@@ -230,6 +236,17 @@ def import_pingmat(path: str | Path) -> Dataset:
             raise DatasetError("gt* or log* fields differ in length", file=path, item=item)
         if len(gt_t) == 0 or len(lt) == 0:
             raise DatasetError("no samples", file=path, item=item)
+        _check_series(
+            path,
+            item,
+            gttime=gt_t,
+            gtpos=gt_xy,
+            gtroute=gt_route,
+            gtfloor=gt_floor,
+            logtime=lt,
+            logposition=lxy,
+            logorientation=lh,
+        )
         users[uid] = UserInfo(uid, None, {"participant": p + 1})
         ins_all = _instructions(getattr(rec, "instructions", None), path, item)
         cuts = np.nonzero(np.diff(gt_route) != 0)[0] + 1
@@ -279,6 +296,28 @@ def import_pingmat(path: str | Path) -> Dataset:
             "walks split where gtroute changes",
         ],
     )
+
+
+def _check_series(path: Path, item: str, **series: np.ndarray) -> None:
+    """Refuse non-finite values (nothing is dropped silently) and clocks that do not
+    increase, naming the field and the first sample."""
+    for name, v in series.items():
+        bad = ~np.isfinite(v).reshape(len(v), -1).all(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise DatasetError(
+                f"{name} is not finite at sample {k + 1} of {len(v)}", file=path, item=item
+            )
+    for name in ("gttime", "logtime"):
+        back = np.diff(series[name]) <= 0
+        if back.any():
+            k = int(np.argmax(back)) + 1
+            raise DatasetError(
+                f"{name} does not increase at sample {k + 1} "
+                f"({series[name][k - 1]:g} s then {series[name][k]:g} s)",
+                file=path,
+                item=item,
+            )
 
 
 def _instructions(obj: Any, path: Path, item: str) -> list[tuple[float, float, Instruction]]:

@@ -303,6 +303,13 @@ def load_dataset(folder: str | Path) -> Dataset:
         s = s_groups.get(wid)
         if s is None or len(s) == 0:
             raise DatasetError(f"walk {wid!r} has no samples", file=folder / "samples.parquet")
+        claimed = w.get("n_samples")
+        if claimed is not None and claimed != len(s):
+            raise DatasetError(
+                f"walk {wid!r} claims {claimed!r} samples; samples.parquet holds {len(s)}",
+                file=mpath,
+                item="walks",
+            )
         inst = i_groups.get(wid, instructions_frame([], wid))
         walks.append(
             Walk(
@@ -365,6 +372,18 @@ def _check_manifest(m: Any, path: Path, folder: Path) -> None:
         spec = mp.get("spec")
         if not isinstance(spec, str) or not (folder / spec).exists():
             raise DatasetError(f"the map {spec!r} it names is missing", file=path, item="map")
+    period = m.get("sample_period_s")
+    if period is not None and not (
+        isinstance(period, (int, float)) and math.isfinite(period) and period > 0
+    ):
+        raise DatasetError(
+            f"sample_period_s {period!r} is not a positive number of seconds (or null)",
+            file=path,
+            item="sample_period_s",
+        )
+    for key in ("users", "walks"):
+        if not isinstance(m[key], list):
+            raise DatasetError(f"{key} must be a list", file=path, item=key)
     ids = [u.get("user_id") for u in m["users"] if isinstance(u, dict)]
     if len(ids) != len(m["users"]) or len(set(ids)) != len(ids):
         raise DatasetError("users must be objects with unique user_id", file=path, item="users")

@@ -83,8 +83,12 @@ BLIND_GROUP = "WC"
 """Group code of the long-cane users (subjects 1, 2, 3, 5, 6, 7, 8, 9, 10)."""
 SIGHTED_GROUP = "NA"
 """Group code of the sighted walkers (subjects 11-15)."""
+GUIDE_DOG_GROUP = "GD"
+"""Group code of the guide-dog users (same file format)."""
+GROUPS = {BLIND_GROUP: "long cane", SIGHTED_GROUP: "none (sighted)", GUIDE_DOG_GROUP: "guide dog"}
+"""Every group of WeAllWalk and the walker's aid."""
 
-_XML_NAME = re.compile(r"^T(\d+)_ID(\d+)_(WC|NA)\.xml$")
+_XML_NAME = re.compile(r"^T(\d+)_ID(\d+)_(WC|NA|GD)\.xml$")
 _TURN_DIR = re.compile(r"^Turn([A-Z]+)to([A-Z]+)$")
 
 
@@ -154,7 +158,7 @@ class WalkAnnotation:
     route: int
     subject: int
     group: str
-    """"WC" (long cane) or "NA" (sighted)."""
+    """"WC" (long cane), "NA" (sighted) or "GD" (guide dog)."""
     segments: tuple[PathSegment, ...]
     subject_notes: tuple[str, ...] = ()
     other_notes: tuple[str, ...] = ()
@@ -262,8 +266,10 @@ def read_annotation(xml_path: str | Path) -> WalkAnnotation:
     subject = _int(root, "SubjectID", path, "root")
     group = _text(root, "MobilityTool", path, "root")
     assert group is not None
-    if group not in (BLIND_GROUP, SIGHTED_GROUP):
-        raise WeAllWalkError(f"MobilityTool {group!r} is not WC or NA", file=path, item="root")
+    if group not in GROUPS:
+        raise WeAllWalkError(
+            f"MobilityTool {group!r} is not {', '.join(GROUPS)}", file=path, item="root"
+        )
     segs_el = root.find("Segments")
     if segs_el is None:
         raise WeAllWalkError("has no Segments", file=path, item="root")

@@ -50,7 +50,7 @@ from pingnav.data.weallwalk import (
     read_annotation,
     read_sensors,
 )
-from pingnav.errors import PingnavError
+from pingnav.errors import PingnavError, check_field
 from pingnav.fsio import write_json_atomic, write_text_atomic, write_with
 from pingnav.mdp.actions import Direction, Instruction, InstructionType
 from pingnav.mdp.state import Pose
@@ -241,10 +241,12 @@ class CalibrationConfig:
     over-rotation probe (:func:`over_rotation_probe`)."""
 
     def __post_init__(self) -> None:
-        if self.n_sim_walkers < 2:
-            raise ValueError("n_sim_walkers must be at least 2 (an SD needs two persons)")
-        if not self.sim_dt_s > 0:
-            raise ValueError("sim_dt_s must be positive")
+        check_field(
+            2 <= self.n_sim_walkers <= 1000, "n_sim_walkers (--n)", self.n_sim_walkers,
+            "in [2, 1000] (an SD needs two persons)",
+        )  # fmt: skip
+        check_field(self.seed >= 0, "seed (--seed)", self.seed, "a non-negative integer")
+        check_field(self.sim_dt_s > 0, "sim_dt_s", self.sim_dt_s, "positive")
 
 
 @dataclass

@@ -920,9 +920,11 @@ def analyze(
     Raises :class:`FormativeError` on data it cannot analyse."""
     cfg = subevent_config or SubeventConfig()
     if not (math.isfinite(window_s) and window_s > 0):
-        raise FormativeError(f"window_s must be a positive number of seconds, not {window_s!r}")
+        raise FormativeError(
+            f"window_s (--window) must be a positive number of seconds, not {window_s!r}"
+        )
     if not (0.0 < alpha < 1.0):
-        raise FormativeError(f"alpha must be between 0 and 1, not {alpha!r}")
+        raise FormativeError(f"alpha (--alpha) must be between 0 and 1, not {alpha!r}")
     if not ds.walks:
         raise FormativeError(f"dataset {ds.name!r} has no walks")
     all_types = (

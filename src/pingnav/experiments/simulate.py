@@ -9,6 +9,7 @@ the floor plan), ``metrics.json`` (see :func:`pingnav.simulation.walk_metrics`) 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ import pandas as pd
 from pingnav.building.default import ROUTES, default_building
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route, plan_route
-from pingnav.errors import PingnavError
+from pingnav.errors import PingnavError, check_field
 from pingnav.fsio import plain, write_json_atomic, write_with
 from pingnav.simulation import WalkConfig, WalkLog, run_guided_walk
 
@@ -39,6 +40,17 @@ class SimulateConfig:
     """Where the walker's profile is drawn from: ``study`` or ``wide``."""
     walk: WalkConfig = field(default_factory=WalkConfig)
     """How the walk is simulated."""
+
+    def __post_init__(self) -> None:
+        t = self.walk.max_time_s
+        check_field(self.seed >= 0, "seed (--seed)", self.seed, "a non-negative integer")
+        check_field(
+            math.isfinite(t) and 0 < t <= 86_400, "walk.max_time_s (--max-time)", t, "in (0, 86400]"
+        )
+        check_field(
+            self.population in ("study", "wide"), "population (--population)", self.population,
+            "study or wide",
+        )  # fmt: skip
 
 
 def simulate_walk(
