@@ -9,9 +9,13 @@ Every case fails fast on tiny inputs; the good-path checks of the output-folder 
 from __future__ import annotations
 
 import hashlib
+import json
+import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
+import scipy.io
 
 from pingnav.cli import main
 from pingnav.fsio import MARKER
@@ -109,6 +113,10 @@ def _cases() -> list[tuple[str, list[str], str]]:
     return cases
 
 
+def IMPORT(kind: str, src: str, *rest: str) -> list[str]:
+    return ["data", "import", kind, src, *rest, "--out", "new"]
+
+
 # other bad inputs: (id, arguments, needle)
 OTHER_CASES: list[tuple[str, list[str], str]] = [
     ("floor-abc", ["building", "show", "--floor", "x", "--out", "a.png"], "'--floor'"),
@@ -123,6 +131,87 @@ OTHER_CASES: list[tuple[str, list[str], str]] = [
         ["data", "import", "csv", "{in}/good.csv", "--delimiter", ";;", "--out", "new"],
         "'--delimiter'",
     ),
+    # importers: check what they read against what it claims; an empty import is refused
+    ("csv-header-only", IMPORT("csv", "{in}/header.csv"), "header.csv: has a header but no data"),
+    ("csv-folder", IMPORT("csv", "{in}/ww"), "ww: is a folder, not a CSV file"),
+    ("csv-missing", IMPORT("csv", "{in}/nope.csv"), "nope.csv: no such file"),
+    (
+        "csv-nan",
+        IMPORT("csv", "{in}/nan.csv"),
+        "nan.csv: line 3: column 'x' value nan is not a finite",
+    ),
+    ("csv-columns", IMPORT("csv", "{in}/good.csv", "--columns", "t,x"), "--columns must name"),
+    ("mat-missing", IMPORT("pingmat", "{in}/none.mat"), "none.mat: no such file"),
+    ("mat-folder", IMPORT("pingmat", "{in}/ww"), "ww: is a folder, not a data.mat"),
+    ("mat-garbage", IMPORT("pingmat", "{in}/good.csv"), "cannot read as a MATLAB file"),
+    ("mat-backwards", IMPORT("pingmat", "{in}/back.mat"), "logtime does not increase at sample"),
+    ("mat-gt-backwards", IMPORT("pingmat", "{in}/gtback.mat"), "gttime does not increase"),
+    ("mat-nan-pos", IMPORT("pingmat", "{in}/nanpos.mat"), "logposition is not finite at sample"),
+    ("mat-nan-gt", IMPORT("pingmat", "{in}/nangt.mat"), "gtpos is not finite at sample 2"),
+    ("mat-no-traj", IMPORT("pingmat", "{in}/notraj.mat"), "has no 'trajdata'"),
+    ("mat-lengths", IMPORT("pingmat", "{in}/lengths.mat"), "fields differ in length"),
+    ("ethucy-file", IMPORT("ethucy", "{in}/good.csv"), "good.csv: is a file; ethucy takes"),
+    ("ethucy-empty", IMPORT("ethucy", "{in}/ww"), "holds no ETH/UCY .txt files"),
+    ("ww-no-xml", IMPORT("weallwalk", "{in}"), "has no xml folder"),
+    ("ww-no-sensor", IMPORT("weallwalk", "{in}/ww"), "holds no sensor logs"),
+    ("ww-group", IMPORT("weallwalk", "{in}/ww", "--groups", "XX"), "unknown group 'XX'"),
+    (
+        "ww-subjects",
+        IMPORT("weallwalk", "{in}/ww", "--subjects", "a"),
+        "--subjects: comma-separated integers",
+    ),
+    ("ww-subject-none", IMPORT("weallwalk", "{in}/ww", "--subjects", "99"), "holds no walks"),
+    ("kind", IMPORT("xls", "{in}/good.csv"), "'xls' is not one of"),
+    # datasets whose manifest claims what the files do not hold
+    *[
+        (f"{cmd[0]}-{bad}", [*cmd, f"{{in}}/{bad}", *tail], needle)
+        for cmd, tail in (
+            (["analyze"], ["--out", "new"]),
+            (["data", "export", "pingmat"], ["--out", "x.mat"]),
+            (["benchmark", "prediction"], ["--out", "new"]),
+            (["experiment", "adaptation"], ["--out", "new"]),
+        )
+        for bad, needle in (
+            ("ds_claims", "claims 99999 samples; samples.parquet holds 3"),
+            ("ds_period", "sample_period_s -0.5 is not a positive number"),
+            ("ds_json", "manifest.json: invalid JSON at line 1"),
+            ("ds_nosamples", "samples.parquet: missing"),
+            ("ds_users", "users must be a list"),
+            ("nope", "no such dataset folder"),
+        )
+    ],
+    # routes on maps whose parts do not connect
+    (
+        "route-rooms",
+        ["route", "{in}/rooms.yaml", "--from", "5,5", "--to", "30,5"],
+        "'30,5' lies in part 1 of floor 1's free space (x 21.0-39.0 m",
+    ),
+    (
+        "route-rooms-from",
+        ["route", "{in}/rooms.yaml", "--from", "30,5", "--to", "5,5"],
+        "which does not connect to the corridor graph's part 2 (x 1.0-19.0 m",
+    ),
+    (
+        "show-rooms",
+        ["building", "show", "{in}/rooms.yaml", "--from", "5,5", "--to", "30,5", "--out", "r.png"],
+        "does not connect",
+    ),
+    ("route-nan", ["route", "--from", "nan,1,1", "--to", "F1-info"], "is not finite"),
+    ("route-floor", ["route", "--from", "1,1,7", "--to", "F1-info"], "floor 7, which the map"),
+    ("route-one-end", ["route", "--from", "F1-info"], "give both --from and --to"),
+    ("route-both", ["route", "--route", "route1", "--from", "a"], "either --route or --from"),
+    ("show-floor", ["building", "show", "--floor", "9", "--out", "a.png"], "floor 9 is not in"),
+    ("info-missing", ["building", "info", "{in}/nope.geojson"], "nope.geojson"),
+    ("info-bad-json", ["building", "info", "{in}/bad.geojson"], "bad.geojson: invalid JSON"),
+    ("convert-missing", ["building", "convert", "{in}/nope.yaml", "--out", "a.geojson"], "nope"),
+    ("fit-ble-bad", ["sensing", "fit-ble", "{in}/mapdata.json", "--out", "new"], "mapdata.json"),
+    ("calibrate-no-xml", ["walkers", "calibrate", "--weallwalk", "{in}", "--out", "new"], "xml"),
+    ("stages", ["reproduce", "--quick", "--stages", "nope", "--out", "new"], "unknown stage"),
+    (
+        "protocol",
+        ["benchmark", "prediction", "{in}/ds", "--protocol", "standard", "--out", "new"],
+        "the standard protocol is for 'ethucy'",
+    ),
 ]
 
 
@@ -132,9 +221,64 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("inputs")
     (d / "good.csv").write_text("t,person,x,y\n0,a,0,0\n1,a,1,0\n2,a,2,0\n")
     assert main(["data", "import", "csv", str(d / "good.csv"), "--out", str(d / "ds")]) == 0
+    (d / "header.csv").write_text("t,person,x,y\n")
+    (d / "nan.csv").write_text("t,person,x,y\n0,a,0,0\n1,a,nan,0\n")
+    (d / "bad.geojson").write_text("{nope")
     (d / "ww" / "xml").mkdir(parents=True)
+    (d / "ww" / "xml" / "T1_ID2_WC.xml").write_text("<x/>")
     (d / "mapdata.json").write_text("[]")
+    _mat(d / "good.mat")
+    _mat(d / "back.mat", logtime=np.array([0.0, 0.5, 0.4, 1.5, 2.0]))
+    _mat(d / "gtback.mat", gttime=np.array([0.0, 2.0, 1.0]))
+    _mat(d / "nanpos.mat", logposition=np.array([[0, 0], [1, 0], [np.nan, 0], [3, 0], [4, 0.0]]))
+    _mat(d / "nangt.mat", gtpos=np.array([[0, 0], [np.nan, 0], [2, 0.0]]))
+    _mat(d / "lengths.mat", logorientation=np.zeros(3))
+    scipy.io.savemat(d / "notraj.mat", {"other": np.zeros(2)})
+    for name, edit in (
+        ("ds_claims", lambda m: m["walks"][0].update(n_samples=99999)),
+        ("ds_period", lambda m: m.update(sample_period_s=-0.5)),
+        ("ds_users", lambda m: m.update(users={"a": 1})),
+    ):
+        shutil.copytree(d / "ds", d / name)
+        m = json.loads((d / name / "manifest.json").read_text())
+        edit(m)
+        (d / name / "manifest.json").write_text(json.dumps(m))
+    shutil.copytree(d / "ds", d / "ds_json")
+    (d / "ds_json" / "manifest.json").write_text("{")
+    shutil.copytree(d / "ds", d / "ds_nosamples")
+    (d / "ds_nosamples" / "samples.parquet").unlink()
+    _two_rooms(d)
     return d
+
+
+def _mat(path: Path, **fields: np.ndarray) -> None:
+    """A one-participant data.mat in the paper's layout: 3 s of ground truth, 5 log
+    samples at 0.5 s; ``fields`` replace some."""
+    rec = {
+        "participant": "P1",
+        "gtpos": np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]),
+        "estpos": np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]),
+        "gttime": np.array([0.0, 1.0, 2.0]),
+        "gtroute": np.ones(3),
+        "gtfloor": np.ones(3),
+        "logtime": np.arange(5) * 0.5,
+        "logposition": np.stack([np.arange(5) * 0.5, np.zeros(5)], axis=1),
+        "logorientation": np.zeros(5),
+        **fields,
+    }
+    scipy.io.savemat(path, {"trajdata": rec})
+
+
+def _two_rooms(d: Path) -> None:
+    """A 40 x 10 m occupancy grid with two free rooms that do not connect."""
+    img = np.zeros((100, 400), np.uint8)
+    img[10:90, 10:190] = 254
+    img[10:90, 210:390] = 254
+    (d / "rooms.pgm").write_bytes(b"P5\n400 100\n255\n" + img.tobytes())
+    (d / "rooms.yaml").write_text(
+        "image: rooms.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
 
 
 def _checksum(folder: Path) -> str:

@@ -330,9 +330,11 @@ def building_info(map_spec: str, as_json: bool, strict: bool) -> None:
     """
     from collections import Counter
 
+    from pingnav.building.graph import disconnected_parts
     from pingnav.building.io import load_map
 
     plan = load_map(map_spec, strict=strict)
+    parts = disconnected_parts(plan)
     walk_m = sum(lk.length_m for lk in plan.links.values() if not lk.is_connector)
     info = {
         "name": plan.name,
@@ -345,16 +347,22 @@ def building_info(map_spec: str, as_json: bool, strict: bool) -> None:
         "obstacles": len(plan.obstacles),
         "beacons": len(plan.beacons),
         "free_space_m2": {str(k): round(f.free_space.area, 1) for k, f in plan.floors.items()},
+        "disconnected_parts": parts,
         "provenance": dict(plan.provenance),
     }
     if as_json:
         click.echo(json.dumps(info, indent=2, ensure_ascii=False))
         return
     for key, value in info.items():
-        if key == "provenance":
+        if key in ("provenance", "disconnected_parts"):
             continue
         click.echo(f"{key}: {value}")
-    for w in plan.provenance.get("import_warnings", [])[:20]:
+    for w in parts:
+        click.echo(f"disconnected: {w}")
+    for w in plan.provenance.get("assumptions", []):
+        if "dropped" in w:
+            click.echo(f"import: {w}")
+    for w in plan.provenance.get("import_warnings", []):
         click.echo(f"import warning: {w}")
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 import shapely
-from shapely.geometry import LineString, Point
+from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import substring
 
 from pingnav.building.model import FloorPlan, Link, LinkKind
@@ -101,6 +101,7 @@ class CorridorGraph:
         self._pos = {n.id: (n.x, n.y) for n in plan.nodes.values()}
         self._floor = {n.id: n.floor for n in plan.nodes.values()}
         self._trees: dict[int, tuple[shapely.STRtree, list[Link]]] = {}
+        self._parts: dict[int, list[tuple[Polygon, bool]]] = {}
         for level in plan.floors:
             links = [
                 lk
@@ -142,6 +143,11 @@ class CorridorGraph:
                         )
                     level = plan.levels[0]
                 return self.snap(x, y, level, spec=spec)
+        why = plan.provenance.get("dropped_nodes", {}).get(text)
+        if why is not None:
+            raise NodeNotFound(
+                f"node {spec!r} of map {plan.name!r} was dropped by the import: {why}"
+            )
         raise NodeNotFound(
             f"{spec!r} is not a node id, a landmark or a point x,y,floor of map {plan.name!r}"
         )
@@ -163,6 +169,8 @@ class CorridorGraph:
             near = plan._walkable_prepared(level)
             if shapely.distance(near, Point(x, y)) > SNAP_TOLERANCE_M:
                 raise RouteError(f"point {label!r} is inside a wall or obstacle on floor {level}")
+        if check_free:
+            self._check_part(x, y, level, label)
         if level not in self._trees:
             raise RouteError(f"point {label!r}: floor {level} has no corridor links")
         tree, links = self._trees[level]
@@ -179,6 +187,43 @@ class CorridorGraph:
             n = plan.nodes[lk.end]
             return Endpoint(label, n.x, n.y, level, node=n.id)
         return Endpoint(label, float(p.x), float(p.y), level, link=lk.id, along_m=along)
+
+    def free_parts(self, level: int) -> list[tuple[Polygon, bool]]:
+        """The separate parts of floor ``level``'s free space, largest first, each with
+        whether the corridor graph reaches it (a node or link inside)."""
+        if level not in self._parts:
+            geom = self.plan.floors[level].free_space
+            polys = sorted(
+                getattr(geom, "geoms", [geom]), key=lambda p: (-p.area, p.bounds)
+            )  # fmt: skip
+            tree = self._trees.get(level)
+            self._parts[level] = [
+                (
+                    p,
+                    tree is not None
+                    and len(tree[0].query(p, predicate="dwithin", distance=SNAP_TOLERANCE_M)) > 0,
+                )
+                for p in polys
+            ]
+        return self._parts[level]
+
+    def _check_part(self, x: float, y: float, level: int, label: str) -> None:
+        """Refuse a point in a part of the free space the corridor graph does not reach,
+        naming that part and the graph's part."""
+        parts = self.free_parts(level)
+        if len(parts) < 2:
+            return
+        pt = Point(x, y)
+        k = min(range(len(parts)), key=lambda i: parts[i][0].distance(pt))
+        if parts[k][1]:
+            return
+        reached = [i for i, (_, ok) in enumerate(parts) if ok]
+        main = f"part {reached[0] + 1} ({_part_text(parts[reached[0]][0])})" if reached else "none"
+        raise NoRoute(
+            f"point {label!r} lies in part {k + 1} of floor {level}'s free space "
+            f"({_part_text(parts[k][0])}), which does not connect to the corridor graph's "
+            f"{main}"
+        )
 
     # ------------------------------------------------------------------ search
     def shortest_path(self, start: Endpoint | str, goal: Endpoint | str) -> GraphPath:
@@ -312,6 +357,22 @@ class CorridorGraph:
         pts = np.array([self._pos[i] for i in ids])
         _, idx = cKDTree(pts).query(np.asarray(xy, dtype=float).reshape(-1, 2))
         return [ids[int(i)] for i in np.atleast_1d(idx)]
+
+
+def _part_text(p: Polygon) -> str:
+    x0, y0, x1, y1 = p.bounds
+    return f"x {x0:.1f}-{x1:.1f} m, y {y0:.1f}-{y1:.1f} m, {p.area:.0f} m²"
+
+
+def disconnected_parts(plan: FloorPlan) -> list[str]:
+    """Every part of the free space the corridor graph does not reach, one line each."""
+    g = CorridorGraph(plan)
+    return [
+        f"floor {level} part {k + 1} ({_part_text(p)}): not reached by the corridor graph"
+        for level in plan.floors
+        for k, (p, ok) in enumerate(g.free_parts(level))
+        if not ok
+    ]
 
 
 def _scale_len(lk: Link, geo_m: float) -> float:

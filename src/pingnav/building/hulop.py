@@ -520,6 +520,8 @@ class _Importer:
         self.source = source
         self.strict = strict
         self.drops = _Drops(strict)
+        self.dropped_nodes: dict[str, str] = {}
+        """Node id -> why the import dropped it (for route messages)."""
         self.fmt = "hulop-en"
         self.nodes: dict[str, _RawNode] = {}
         self.node_file: Path = features_path
@@ -1067,6 +1069,7 @@ class _Importer:
             "assumptions": self._assumptions(),
             "import_warnings": self.drops.warnings(),
             "dropped": dict(self.drops.counts),
+            "dropped_nodes": dict(self.dropped_nodes),
             "skipped": dict(self.skipped),
             "counts": {
                 "nodes": len(plan_nodes),
@@ -1166,6 +1169,7 @@ class _Importer:
             )
         for n in unlinked:
             self.drops.add("unlinked_node", self.node_file, f"node {n}", "no link reaches it")
+            self.dropped_nodes[n] = "no link reaches it"
         if len(ordered) > 1:
             per_part: dict[str, int] = defaultdict(int)
             for lk in links:
@@ -1182,6 +1186,11 @@ class _Importer:
                     f"{', '.join(map(str, floors))} cut off from the main part of "
                     f"{len(main)} nodes",
                 )
+                for n in comp:
+                    self.dropped_nodes[n] = (
+                        f"it is in a part of {len(comp)} node(s) (of node {min(comp)!r}) cut off "
+                        f"from the main part of {len(main)} nodes"
+                    )
                 self.drops.counts["node_in_small_component"] += len(comp)
                 self.drops.counts["link_in_small_component"] += nlinks
         return main, [lk for lk in links if lk.start in main]
