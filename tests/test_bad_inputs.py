@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -370,3 +371,39 @@ def test_os_error_is_one_line() -> None:
     assert os_error_message(OSError(18, "Invalid cross-device link", "a", None, "b")) == (
         "a -> b: Invalid cross-device link"
     )
+
+
+# ---------------------------------------------------------------------------- Ctrl-C
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("args", "offsets_s"),
+    [
+        (["simulate", "--route", "route2"], (0.5, 2.5, 4.0)),
+        (["cohort", "generate", "--users", "20"], (3.0, 5.0)),
+    ],
+    ids=["simulate", "cohort"],
+)
+def test_ctrl_c_exits_130_and_leaves_nothing(
+    args: list[str], offsets_s: tuple[float, ...], tmp_path: Path
+) -> None:
+    """SIGINT at a few offsets: exit 130, "interrupted", no traceback, no output folder
+    and no temporary sibling left; a rerun completes."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    cmd = [sys.executable, "-m", "pingnav.cli", *args, "--out", "out"]
+    for offset in offsets_s:
+        proc = subprocess.Popen(
+            cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        time.sleep(offset)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130, err
+        assert "interrupted" in err and "Traceback" not in err, err
+        assert list(tmp_path.iterdir()) == [], offset
+    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True)
+    assert done.returncode == 0 and (tmp_path / "out" / MARKER).is_file()

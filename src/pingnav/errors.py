@@ -21,7 +21,8 @@ class PingnavError(Exception):
     @property
     def message(self) -> str:
         parts = [p for p in (self.file, self.item) if p]
-        return ": ".join([*parts, self.problem])
+        text = ": ".join([*parts, self.problem])
+        return " ".join(line.strip() for line in text.splitlines() if line.strip())
 
     def with_file(self, file: str | Path) -> PingnavError:
         """The same error, naming ``file`` when it did not name one yet."""

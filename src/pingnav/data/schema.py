@@ -282,6 +282,8 @@ def load_dataset(folder: str | Path) -> Dataset:
         raise DatasetError(
             f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", file=mpath
         ) from None
+    except UnicodeDecodeError:
+        raise DatasetError("is not UTF-8 text", file=mpath) from None
     _check_manifest(manifest, mpath, folder)
     samples = _read_parquet(folder / "samples.parquet", SAMPLE_COLUMNS)
     instr = _read_parquet(folder / "instructions.parquet", INSTRUCTION_COLUMNS)
@@ -385,11 +387,29 @@ def _check_manifest(m: Any, path: Path, folder: Path) -> None:
         if not isinstance(m[key], list):
             raise DatasetError(f"{key} must be a list", file=path, item=key)
     ids = [u.get("user_id") for u in m["users"] if isinstance(u, dict)]
-    if len(ids) != len(m["users"]) or len(set(ids)) != len(ids):
+    if len(ids) != len(m["users"]) or len(set(ids)) != len(ids) or not _all_str(ids):
         raise DatasetError("users must be objects with unique user_id", file=path, item="users")
+    for u in m["users"]:
+        if not isinstance(u.get("meta") or {}, dict) or not isinstance(
+            u.get("profile") or {}, dict
+        ):
+            raise DatasetError("a user's profile and meta must be objects", file=path, item="users")
     wids = [w.get("walk_id") for w in m["walks"] if isinstance(w, dict)]
-    if len(wids) != len(m["walks"]) or len(set(wids)) != len(wids):
+    if len(wids) != len(m["walks"]) or len(set(wids)) != len(wids) or not _all_str(wids):
         raise DatasetError("walks must be objects with unique walk_id", file=path, item="walks")
+    if not _all_str([w.get("user_id") for w in m["walks"]]):
+        raise DatasetError("every walk needs a user_id", file=path, item="walks")
+    if not isinstance(m.get("name"), str):
+        raise DatasetError("name must be a string", file=path, item="name")
+    for key in ("provenance",):
+        if not isinstance(m.get(key) or {}, dict):
+            raise DatasetError(f"{key} must be an object", file=path, item=key)
+    if not isinstance(m.get("assumptions") or [], list):
+        raise DatasetError("assumptions must be a list", file=path, item="assumptions")
+
+
+def _all_str(values: list[Any]) -> bool:
+    return all(isinstance(v, str) and v for v in values)
 
 
 def _read_parquet(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
