@@ -72,3 +72,16 @@ def test_bad_files(tmp_path: Path) -> None:
     scipy.io.savemat(empty, {"x": np.zeros(3)})
     with pytest.raises(DatasetError, match="has no 'trajdata'"):
         import_pingmat(empty)
+
+
+def test_round_trip_keeps_every_sample(tmp_path: Path) -> None:
+    """export pingmat then import pingmat: the same number of samples in every walk (the
+    last log samples after a walk's last whole second used to be lost)."""
+    from pingnav.data.cohort import CohortConfig, generate_cohort
+    from pingnav.data.pingmat import export_pingmat, import_pingmat
+
+    ds, _ = generate_cohort(CohortConfig(n_users=1, guide_dog_users=0, routes=("route1",)))
+    export_pingmat(ds, tmp_path / "data.mat")
+    back = import_pingmat(tmp_path / "data.mat")
+    assert [len(w.samples) for w in back.walks] == [len(w.samples) for w in ds.walks]
+    assert back.n_samples == ds.n_samples
