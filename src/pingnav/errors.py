@@ -21,7 +21,8 @@ class PingnavError(Exception):
     @property
     def message(self) -> str:
         parts = [p for p in (self.file, self.item) if p]
-        return ": ".join([*parts, self.problem])
+        text = ": ".join([*parts, self.problem])
+        return " ".join(line.strip() for line in text.splitlines() if line.strip())
 
     def with_file(self, file: str | Path) -> PingnavError:
         """The same error, naming ``file`` when it did not name one yet."""
@@ -45,3 +46,24 @@ class NodeNotFound(RouteError):
 
 class NoRoute(RouteError):
     """The two ends are not connected in the corridor graph."""
+
+
+class ConfigError(PingnavError):
+    """A configuration field is out of its range (the CLI option checks the same)."""
+
+
+def check_field(ok: bool, field: str, value: object, expected: str) -> None:
+    """Raise :class:`ConfigError` naming ``field`` (and its CLI option) unless ``ok``."""
+    if not ok:
+        raise ConfigError(f"{value!r} is not {expected}", item=field)
+
+
+class OutputError(PingnavError):
+    """An output file or folder cannot be written where the user asked."""
+
+
+def os_error_message(e: OSError) -> str:
+    """One line for a file-system error: the path(s) and the reason."""
+    reason = e.strerror or str(e) or type(e).__name__
+    paths = [str(p) for p in (e.filename, e.filename2) if p is not None]
+    return ": ".join([" -> ".join(paths), reason] if paths else [reason])

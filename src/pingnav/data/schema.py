@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from pingnav.errors import PingnavError
+from pingnav.fsio import replace_dir
 from pingnav.mdp.actions import (
     DIRECTIONS,
     INSTRUCTION_TYPES,
@@ -260,14 +261,7 @@ def save_dataset(ds: Dataset, folder: str | Path) -> Path:
         for f in tmp.iterdir():
             with f.open("rb") as fh:
                 os.fsync(fh.fileno())
-        if folder.exists():
-            old = folder.with_name(f".{folder.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(folder, old)
-            os.replace(tmp, folder)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, folder)
+        replace_dir(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -288,6 +282,8 @@ def load_dataset(folder: str | Path) -> Dataset:
         raise DatasetError(
             f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", file=mpath
         ) from None
+    except UnicodeDecodeError:
+        raise DatasetError("is not UTF-8 text", file=mpath) from None
     _check_manifest(manifest, mpath, folder)
     samples = _read_parquet(folder / "samples.parquet", SAMPLE_COLUMNS)
     instr = _read_parquet(folder / "instructions.parquet", INSTRUCTION_COLUMNS)
@@ -309,6 +305,13 @@ def load_dataset(folder: str | Path) -> Dataset:
         s = s_groups.get(wid)
         if s is None or len(s) == 0:
             raise DatasetError(f"walk {wid!r} has no samples", file=folder / "samples.parquet")
+        claimed = w.get("n_samples")
+        if claimed is not None and claimed != len(s):
+            raise DatasetError(
+                f"walk {wid!r} claims {claimed!r} samples; samples.parquet holds {len(s)}",
+                file=mpath,
+                item="walks",
+            )
         inst = i_groups.get(wid, instructions_frame([], wid))
         walks.append(
             Walk(
@@ -371,12 +374,42 @@ def _check_manifest(m: Any, path: Path, folder: Path) -> None:
         spec = mp.get("spec")
         if not isinstance(spec, str) or not (folder / spec).exists():
             raise DatasetError(f"the map {spec!r} it names is missing", file=path, item="map")
+    period = m.get("sample_period_s")
+    if period is not None and not (
+        isinstance(period, (int, float)) and math.isfinite(period) and period > 0
+    ):
+        raise DatasetError(
+            f"sample_period_s {period!r} is not a positive number of seconds (or null)",
+            file=path,
+            item="sample_period_s",
+        )
+    for key in ("users", "walks"):
+        if not isinstance(m[key], list):
+            raise DatasetError(f"{key} must be a list", file=path, item=key)
     ids = [u.get("user_id") for u in m["users"] if isinstance(u, dict)]
-    if len(ids) != len(m["users"]) or len(set(ids)) != len(ids):
+    if len(ids) != len(m["users"]) or len(set(ids)) != len(ids) or not _all_str(ids):
         raise DatasetError("users must be objects with unique user_id", file=path, item="users")
+    for u in m["users"]:
+        if not isinstance(u.get("meta") or {}, dict) or not isinstance(
+            u.get("profile") or {}, dict
+        ):
+            raise DatasetError("a user's profile and meta must be objects", file=path, item="users")
     wids = [w.get("walk_id") for w in m["walks"] if isinstance(w, dict)]
-    if len(wids) != len(m["walks"]) or len(set(wids)) != len(wids):
+    if len(wids) != len(m["walks"]) or len(set(wids)) != len(wids) or not _all_str(wids):
         raise DatasetError("walks must be objects with unique walk_id", file=path, item="walks")
+    if not _all_str([w.get("user_id") for w in m["walks"]]):
+        raise DatasetError("every walk needs a user_id", file=path, item="walks")
+    if not isinstance(m.get("name"), str):
+        raise DatasetError("name must be a string", file=path, item="name")
+    for key in ("provenance",):
+        if not isinstance(m.get(key) or {}, dict):
+            raise DatasetError(f"{key} must be an object", file=path, item=key)
+    if not isinstance(m.get("assumptions") or [], list):
+        raise DatasetError("assumptions must be a list", file=path, item="assumptions")
+
+
+def _all_str(values: list[Any]) -> bool:
+    return all(isinstance(v, str) and v for v in values)
 
 
 def _read_parquet(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
