@@ -842,6 +842,23 @@ def experiment_adaptation(
     help="MPC horizon [0.5 s steps].",
 )
 @click.option(
+    "--map",
+    "map_spec",
+    default=None,
+    metavar="MAP",
+    help="The building (as `pingnav route` reads maps; default: the embedded one). "
+    "A map without beacons gets them on its corridor walls every 10 m.",
+)
+@click.option("--from", "start", default=None, help="Start of the one route to walk.")
+@click.option("--to", "goal", default=None, help="Goal of the one route to walk.")
+@click.option(
+    "--routes",
+    default=None,
+    metavar="A:B[,C:D...]",
+    help="Routes walked in turn by the walkers (node ids or landmark names; "
+    "use --from/--to for an x,y,floor point).",
+)
+@click.option(
     "--batch/--no-batch",
     default=True,
     show_default=True,
@@ -858,6 +875,10 @@ def experiment_navigation(
     updates: int,
     candidates: int,
     horizon: int,
+    map_spec: str | None,
+    start: str | None,
+    goal: str | None,
+    routes: str | None,
     batch: bool,
     runner_kind: str,
     ray_address: str | None,
@@ -881,7 +902,14 @@ def experiment_navigation(
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--horizon/--candidates") from None
     cfg = NavigationConfig(
-        trials=trials, seed=seed, workers=workers, model_updates=updates, mpc=mpc, batch=batch
+        trials=trials,
+        seed=seed,
+        workers=workers,
+        model_updates=updates,
+        mpc=mpc,
+        batch=batch,
+        map=map_spec,
+        routes=_route_ends(start, goal, routes),
     )
     if policies is not None:
         cfg = dataclasses.replace(
@@ -894,6 +922,27 @@ def experiment_navigation(
         run_navigation(cfg, out, runner=runner, progress=tick)
     click.echo((out / "report.md").read_text(encoding="utf-8"))
     click.echo(f"outputs in {shown(out)}")
+
+
+def _route_ends(
+    start: str | None, goal: str | None, routes: str | None
+) -> tuple[tuple[str, str], ...]:
+    """The route ends of ``--from/--to`` or ``--routes A:B[,C:D...]`` (empty: none)."""
+    if (start is None) != (goal is None):
+        raise click.BadParameter("give both --from and --to", param_hint="--from/--to")
+    if start is not None and routes is not None:
+        raise click.BadParameter("give --from/--to or --routes, not both", param_hint="--routes")
+    if start is not None and goal is not None:
+        return ((start, goal),)
+    if routes is None:
+        return ()
+    out = []
+    for item in routes.split(","):
+        a, sep, b = item.strip().partition(":")
+        if not sep or not a or not b:
+            raise click.BadParameter(f"{item!r} is not START:GOAL", param_hint="--routes")
+        out.append((a, b))
+    return tuple(out)
 
 
 # ---------------------------------------------------------------------------- sweep

@@ -16,7 +16,9 @@ Three routes as in the study, about 400 m of walking in all:
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Iterable, Mapping
 from functools import cache
 
 import shapely
@@ -251,30 +253,12 @@ def default_building() -> FloorPlan:
 
 
 def _beacons(links: list[Link], pos: dict[str, Node]) -> list[Beacon]:
-    """Beacons on both walls of every corridor, every BEACON_SPACING_M, staggered."""
-    out: list[Beacon] = []
+    """Beacons by :func:`corridor_beacons`, and a 4 m grid over the atrium."""
+    out = corridor_beacons(links, {k: n.floor for k, n in pos.items()}, BEACON_SPACING_M)
     placed: dict[int, list[tuple[float, float]]] = {}
-    minor = 0
-    for lk in links:
-        if lk.is_connector:
-            continue
-        level = pos[lk.start].floor
-        (x0, y0), (x1, y1) = lk.coords[0], lk.coords[-1]
-        length = math.dist((x0, y0), (x1, y1))
-        ux, uy = (x1 - x0) / length, (y1 - y0) / length
-        nx_, ny_ = -uy, ux
-        off = lk.width_m / 2.0
-        for side, start in ((1.0, BEACON_SPACING_M / 4.0), (-1.0, 3.0 * BEACON_SPACING_M / 4.0)):
-            s = start
-            while s < length:
-                bx = x0 + ux * s + side * off * nx_
-                by = y0 + uy * s + side * off * ny_
-                near = placed.setdefault(level, [])
-                if all(math.dist((bx, by), q) > 3.0 for q in near):
-                    near.append((bx, by))
-                    minor += 1
-                    out.append(_beacon(minor, bx, by, level))
-                s += BEACON_SPACING_M
+    for b in out:
+        placed.setdefault(b.floor, []).append((b.x, b.y))
+    minor = len(out)
     minx, miny, maxx, maxy = ATRIUM
     for gx in range(int(minx) + 2, int(maxx), 4):
         for gy in range(int(miny) + 2, int(maxy), 4):
@@ -284,6 +268,57 @@ def _beacons(links: list[Link], pos: dict[str, Node]) -> list[Beacon]:
                 minor += 1
                 out.append(_beacon(minor, float(gx), float(gy), 1))
     return out
+
+
+def corridor_beacons(
+    links: Iterable[Link], floor_of: Mapping[str, int], spacing_m: float
+) -> list[Beacon]:
+    """The placement rule for maps without beacons (NavCog's deployments put them on the
+    corridor walls every 5-10 m): on both walls of every walkway link, every
+    ``spacing_m`` along it, the two walls staggered by half that (starting a quarter and
+    three quarters of the spacing in), leaving out any within 3 m of one already placed
+    on its floor. ``floor_of`` gives each link start node's floor."""
+    out: list[Beacon] = []
+    placed: dict[int, list[tuple[float, float]]] = {}
+    minor = 0
+    for lk in links:
+        if lk.is_connector:
+            continue
+        level = floor_of[lk.start]
+        (x0, y0), (x1, y1) = lk.coords[0], lk.coords[-1]
+        length = math.dist((x0, y0), (x1, y1))
+        if length <= 0.0:
+            continue
+        ux, uy = (x1 - x0) / length, (y1 - y0) / length
+        nx_, ny_ = -uy, ux
+        off = lk.width_m / 2.0
+        for side, start in ((1.0, spacing_m / 4.0), (-1.0, 3.0 * spacing_m / 4.0)):
+            s = start
+            while s < length:
+                bx = x0 + ux * s + side * off * nx_
+                by = y0 + uy * s + side * off * ny_
+                near = placed.setdefault(level, [])
+                if all(math.dist((bx, by), q) > 3.0 for q in near):
+                    near.append((bx, by))
+                    minor += 1
+                    out.append(_beacon(minor, bx, by, level))
+                s += spacing_m
+    return out
+
+
+def with_beacons(plan: FloorPlan, spacing_m: float = BEACON_SPACING_M) -> FloorPlan:
+    """``plan`` itself when it has beacons, else a copy with beacons placed by
+    :func:`corridor_beacons` (recorded in its provenance as ``beacons_placed``)."""
+    if plan.beacons:
+        return plan
+    floor_of = {k: n.floor for k, n in plan.nodes.items()}
+    beacons = tuple(corridor_beacons(plan.links.values(), floor_of, spacing_m))
+    prov = {
+        **plan.provenance,
+        "beacons_placed": f"{len(beacons)} by corridor_beacons, "
+        f"every {spacing_m:g} m on both walls of every walkway link",
+    }
+    return dataclasses.replace(plan, beacons=beacons, provenance=prov)
 
 
 def _beacon(minor: int, x: float, y: float, level: int) -> Beacon:

@@ -33,6 +33,7 @@ floor plan with the instruction points).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -79,6 +80,12 @@ class NavigationConfig:
     """Root seed of the trials."""
     workers: int = 2
     """Trials run in parallel processes."""
+    map: str | None = None
+    """The building, as ``pingnav route`` reads maps (None: the embedded building); a map
+    without beacons gets them by :func:`pingnav.building.default.corridor_beacons`."""
+    routes: tuple[tuple[str, str], ...] = ()
+    """Route ends ``(start, goal)``, walked in turn by the walkers (empty: the embedded
+    building's route1, route2, route3)."""
     batch: bool = True
     """Step each process's walks in lockstep, their planners deciding together
     (:mod:`pingnav.engine.batch`); False: one walk after the other (the reference)."""
@@ -91,6 +98,34 @@ class NavigationConfig:
             )
         if self.trials < 1:
             raise NavigationError("trials must be at least 1")
+
+
+def walk_routes(cfg: NavigationConfig) -> tuple[Any, dict[str, Any]]:
+    """The plan and the routes of ``cfg`` by name (``route1``.. on the embedded building,
+    ``START:GOAL`` otherwise), walkers walking them in turn; loaded once per process."""
+    return _walk_routes(cfg.map, cfg.routes)
+
+
+@functools.lru_cache(maxsize=4)
+def _walk_routes(map_spec: str | None, routes: tuple[tuple[str, str], ...]) -> tuple[Any, Any]:
+    from pingnav.building.default import ROUTES, with_beacons
+    from pingnav.building.io import load_map
+    from pingnav.building.route import plan_route
+
+    plan = with_beacons(load_map(map_spec))
+    if routes:
+        ends = {f"{a}:{b}": (a, b) for a, b in routes}
+    elif map_spec is None or str(map_spec) == "default":
+        ends = {k: ROUTES[k] for k in ROUTE_NAMES}
+    else:
+        raise NavigationError(f"map {map_spec}: give the routes to walk (--routes A:B[,C:D])")
+    return plan, {name: plan_route(plan, a, b) for name, (a, b) in ends.items()}
+
+
+def trial_route(cfg: NavigationConfig, index: int) -> str:
+    """The name of the route walker ``index`` walks (the routes in turn)."""
+    names = list(walk_routes(cfg)[1])
+    return names[index % len(names)]
 
 
 @dataclass
@@ -127,8 +162,6 @@ def new_walk(
     :class:`~pingnav.engine.walk.GuidedWalk` and the policy object. ``profile``
     overrides the sampled walker profile."""
     from pingnav.agent import AgentConfig, PINGAgent
-    from pingnav.building.default import ROUTES, default_building
-    from pingnav.building.route import plan_route
     from pingnav.engine.walk import GuidedWalk, WalkConfig
     from pingnav.mdp.state import Pose
     from pingnav.planning.navcog import NavCogPolicy
@@ -136,8 +169,8 @@ def new_walk(
     from pingnav.sensing.phone import PhoneSensors, SensorConfig
     from pingnav.walkers.walker import Walker
 
-    plan = default_building()
-    route = plan_route(plan, *ROUTES[route_name])
+    plan, routes = walk_routes(cfg)
+    route = routes[route_name]
     _, s_walker, s_sensors, s_loc, s_agent = trial_seeds(cfg.seed, index).spawn(5)
     if profile is None:
         profile = trial_profile(cfg, index)
@@ -175,17 +208,17 @@ def guided_walk(*args: Any, **kw: Any) -> tuple[Any, Any]:
     return walk.run(), agent
 
 
-def _trial_row(index: int, policy: str, log: Any, agent: Any, wall_s: float) -> dict[str, Any]:
+def _trial_row(
+    cfg: NavigationConfig, index: int, policy: str, log: Any, agent: Any, wall_s: float
+) -> dict[str, Any]:
     """The result row of one trial (its metrics, decisions, updates, compact log)."""
-    from pingnav.building.default import default_building
-
-    m = trial_metrics(log, default_building())
+    m = trial_metrics(log, walk_routes(cfg)[0])
     dec = [d["total"] for d in getattr(agent, "decisions", [])]
     ups = getattr(agent, "updates", [])
     return {
         "trial": index,
         "policy": policy,
-        "route": ROUTE_NAMES[index % len(ROUTE_NAMES)],
+        "route": trial_route(cfg, index),
         **m,
         "decision_ms_median": float(np.median(dec) * 1000.0) if dec else None,
         "n_decisions": len(dec),
@@ -198,10 +231,10 @@ def _trial_row(index: int, policy: str, log: Any, agent: Any, wall_s: float) -> 
 
 def run_trial(task: TrialTask) -> dict[str, Any]:
     """One walker guided by one policy (the walker's seeds do not depend on the policy)."""
-    route_name = ROUTE_NAMES[task.index % len(ROUTE_NAMES)]
+    route_name = trial_route(task.config, task.index)
     t0 = time.perf_counter()
     log, agent = guided_walk(task.index, task.policy, task.config, task.models, route_name)
-    return _trial_row(task.index, task.policy, log, agent, time.perf_counter() - t0)
+    return _trial_row(task.config, task.index, task.policy, log, agent, time.perf_counter() - t0)
 
 
 @dataclass
@@ -222,13 +255,13 @@ def run_batch(task: BatchTask) -> list[dict[str, Any]]:
 
     t0 = time.perf_counter()
     built = [
-        new_walk(i, p, task.config, task.models, ROUTE_NAMES[i % len(ROUTE_NAMES)])
+        new_walk(i, p, task.config, task.models, trial_route(task.config, i))
         for i, p in task.trials
     ]
     logs = run_lockstep([w for w, _ in built], execute)
     wall = (time.perf_counter() - t0) / max(len(built), 1)
     return [
-        _trial_row(i, p, log, agent, wall)
+        _trial_row(task.config, i, p, log, agent, wall)
         for (i, p), log, (_, agent) in zip(task.trials, logs, built, strict=True)
     ]
 
@@ -404,6 +437,7 @@ def run_navigation(
     progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, Any]:
     t0 = time.perf_counter()
+    walk_routes(cfg)  # a bad map or route fails here, before any work
     runner = runner or LocalRunner(cfg.workers)
     models = train_models(
         cfg, None if progress is None else (lambda s: progress(s, 0, 1)), runner=runner
@@ -496,7 +530,7 @@ def write_outputs(
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", plain(cfg, nan_as_none=True))
     write_with(out / "navigation.png", lambda p: _figure(m, p))
-    write_with(out / "example_trials.png", lambda p: _examples(results, p))
+    write_with(out / "example_trials.png", lambda p: _examples(results, walk_routes(cfg)[0], p))
     write_text_atomic(out / "report.md", _report(m))
     write_json_atomic(out / "metrics.json", plain(m, nan_as_none=True))
 
@@ -572,15 +606,12 @@ def _figure(m: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def _examples(results: Sequence[dict[str, Any]], path: Path) -> None:
+def _examples(results: Sequence[dict[str, Any]], plan: Any, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pingnav.building.default import default_building
-
-    plan = default_building()
     first = min(r["trial"] for r in results)
     rs = [r for r in results if r["trial"] == first]
     true0 = np.array(rs[0]["_log"]["true"])
