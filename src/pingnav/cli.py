@@ -1184,6 +1184,13 @@ def _route_for(plan: Any, start: str | None, goal: str | None, route_name: str |
     return plan_route(plan, start, goal)
 
 
+# ---------------------------------------------------------------------------- service
+from pingnav.service import cli as _service  # noqa: E402
+
+cli.add_command(_service.serve)
+cli.add_command(_service.client)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI; a user error prints one line and returns 2."""
     try:

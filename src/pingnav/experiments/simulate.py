@@ -41,11 +41,11 @@ class SimulateConfig:
     """How the walk is simulated."""
 
 
-def simulate_walk(
-    plan: FloorPlan, route: Route, cfg: SimulateConfig
-) -> tuple[WalkLog, dict[str, Any]]:
-    """Build walker, sensors, localizer and policy from one root seed; run the walk."""
-    from pingnav.planning.navcog import NavCogPolicy
+def simulate_parts(plan: FloorPlan, route: Route, cfg: SimulateConfig) -> dict[str, Any]:
+    """The walker, sensors and localizer of ``cfg``'s walk from one root seed (spawned in
+    the order profile, walker, sensors, localizer): ``walker``, ``sensors``,
+    ``localizer``, ``profile`` and ``seeds`` (what :func:`simulate_walk` records)."""
+    from pingnav.mdp.state import Pose
     from pingnav.sensing.particle_filter import Localizer
     from pingnav.sensing.phone import PhoneSensors, SensorConfig
     from pingnav.walkers.profile import sample_profile
@@ -58,23 +58,39 @@ def simulate_walk(
         raise PingnavError(f"unknown population {cfg.population!r} (study or wide)")
     profile = sample_profile(rng_profile, wide=cfg.population == "wide")
     x, y, floor, heading = route.pose_at(0.0)
-    from pingnav.mdp.state import Pose
-
     start = Pose(x, y, heading, floor)
     walker = Walker(plan, profile, start, np.random.default_rng(s_walker))
     sensor_cfg = SensorConfig()
     sensors = PhoneSensors(plan, sensor_cfg, np.random.default_rng(s_sensors))
     localizer = Localizer(plan, sensor_cfg, np.random.default_rng(s_loc), start=start)
-    if cfg.policy != "navcog":
-        raise PingnavError(f"unknown policy {cfg.policy!r} (available: navcog)")
-    policy = NavCogPolicy()
-    log = run_guided_walk(plan, route, walker, policy, sensors, localizer, cfg.walk)
     seeds = {
         "root": cfg.seed,
         "spawn": ["profile", "walker", "sensors", "localizer"],
         "entropy": root.entropy,
     }
-    extra = {"profile": plain(profile), "seeds": seeds}
+    return {
+        "walker": walker,
+        "sensors": sensors,
+        "localizer": localizer,
+        "profile": profile,
+        "seeds": seeds,
+    }
+
+
+def simulate_walk(
+    plan: FloorPlan, route: Route, cfg: SimulateConfig
+) -> tuple[WalkLog, dict[str, Any]]:
+    """Build walker, sensors, localizer and policy from one root seed; run the walk."""
+    from pingnav.planning.navcog import NavCogPolicy
+
+    parts = simulate_parts(plan, route, cfg)
+    if cfg.policy != "navcog":
+        raise PingnavError(f"unknown policy {cfg.policy!r} (available: navcog)")
+    policy = NavCogPolicy()
+    log = run_guided_walk(
+        plan, route, parts["walker"], policy, parts["sensors"], parts["localizer"], cfg.walk
+    )
+    extra = {"profile": plain(parts["profile"]), "seeds": parts["seeds"]}
     return log, extra
 
 

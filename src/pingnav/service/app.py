@@ -1,0 +1,664 @@
+"""The guidance service as an ASGI app (FastAPI): users, maps, sessions, profiles, live view.
+
+:func:`create_app` builds it from a :class:`~pingnav.service.config.ServiceConfig`; the
+OpenAPI page is at ``/docs`` (``/openapi.json``). Every route but ``/v1/health``,
+``POST /v1/users`` and the live view's page needs ``Authorization: Bearer <token>``: 401
+without a valid one, 403 for another user's sessions or profile. The stream's protocol is
+in :mod:`pingnav.service.protocol`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import math
+import tempfile
+import time
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fastapi import Depends, FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi.responses import HTMLResponse, JSONResponse
+from pydantic import BaseModel, Field
+from sqlalchemy import select
+
+from pingnav.building.model import FloorPlan
+from pingnav.building.route import Route
+from pingnav.errors import PingnavError
+from pingnav.service import db
+from pingnav.service.auth import bearer, new_token, token_hash
+from pingnav.service.batcher import Batcher
+from pingnav.service.config import ServiceConfig, ServiceError, default_db_url
+from pingnav.service.guide import Guide
+from pingnav.service.protocol import AppEvent, BadMessage, parse
+
+POLICIES = ("ping", "navcog")
+
+
+# ---------------------------------------------------------------------------- bodies
+class MapUpload(BaseModel):
+    """A map as ``pingnav route`` reads it: one native GeoJSON file, or the files of a
+    HULOP map (features and node map), by file name."""
+
+    name: str = Field(min_length=1, max_length=200)
+    files: dict[str, str] = Field(min_length=1)
+
+
+class SessionRequest(BaseModel):
+    """A walk to guide: the map (``default`` or an uploaded map's id), the route ends (as
+    ``pingnav route`` takes them: ``route`` names one of the map's routes, or ``from`` and
+    ``to`` are node ids, landmarks or ``x,y,floor``) and the policy."""
+
+    map: str = "default"
+    route: str | None = None
+    from_: str | None = Field(default=None, alias="from")
+    to: str | None = None
+    policy: str = "ping"
+
+    model_config = {"populate_by_name": True}
+
+
+# ---------------------------------------------------------------------------- state
+@dataclass
+class Live:
+    """A session in memory: its guide and what its stream has done."""
+
+    row_id: str
+    user_id: str
+    map_id: str
+    policy: str
+    guide: Guide
+    agent: Any = None
+    saved_updates: int = 0
+    """The agent's updates already committed to the profile."""
+    counted_s: float = 0.0
+    """Walking time already counted into the profile [s]."""
+    connected: bool = False
+    bucket: float = 0.0
+    bucket_t: float = field(default_factory=time.monotonic)
+
+
+class Service:
+    """Everything the app's routes share."""
+
+    def __init__(self, config: ServiceConfig) -> None:
+        self.config = config
+        self.db_url = config.db_url or default_db_url()
+        self.factory = db.open_db(self.db_url)
+        self.plans: dict[str, FloorPlan] = {}
+        self.live: dict[str, Live] = {}
+        self.models: dict[str, Any] | None = None
+        self.batcher = Batcher(config.batch_window_ms / 1000.0)
+        self.decision_ms: list[float] = []
+
+    # -------------------------------------------------------------- start
+    def load(self, say: Any = print) -> None:
+        """Load the maps and the pretrained experts (trained once if not cached)."""
+        from pingnav.building.default import default_building
+        from pingnav.building.io import load_map
+
+        self.plans["default"] = default_building()
+        for spec in self.config.maps:
+            plan = load_map(spec)
+            self.plans[Path(spec).stem] = plan
+        if self.config.experts != "none":
+            self.models = load_experts(self.config, say)
+
+    # -------------------------------------------------------------- users
+    def user_of(self, token: str | None) -> str:
+        """The user id of ``token``; 401 when there is none or it is unknown."""
+        if token is None:
+            raise HTTPException(401, "a bearer token is needed (Authorization: Bearer ...)")
+        with self.factory() as s:
+            uid = s.scalar(select(db.User.id).where(db.User.token_sha256 == token_hash(token)))
+        if uid is None:
+            raise HTTPException(401, "unknown bearer token")
+        return uid
+
+    # -------------------------------------------------------------- maps
+    def plan_of(self, map_id: str, user_id: str) -> FloorPlan:
+        """The floor plan of ``map_id``: the embedded building, a map given at start, or
+        one the user uploaded."""
+        if map_id in self.plans and map_id not in self._uploaded_ids():
+            return self.plans[map_id]
+        with self.factory() as s:
+            row = s.get(db.MapRow, map_id)
+        if row is None:
+            raise HTTPException(404, f"no map {map_id!r}")
+        if row.owner_id != user_id:
+            raise HTTPException(403, "that map belongs to another user")
+        if map_id not in self.plans:
+            self.plans[map_id] = load_uploaded(json.loads(row.files_json))
+        return self.plans[map_id]
+
+    def _uploaded_ids(self) -> set[str]:
+        return {k for k in self.plans if len(k) == 32}
+
+    # -------------------------------------------------------------- sessions
+    def new_policy(self, policy: str, user_id: str, seed_hex: str) -> Any:
+        from pingnav.planning.navcog import NavCogPolicy
+
+        if policy == "navcog":
+            return NavCogPolicy()
+        from pingnav.agent import AgentConfig, PINGAgent
+        from pingnav.experiments.navigation import fresh_experts
+
+        if self.models is None:
+            raise HTTPException(422, "this server runs without PING's experts (--experts none)")
+        scheme = fresh_experts(self.models)
+        with self.factory() as s:
+            prof = s.get(db.Profile, user_id)
+        if prof is not None and prof.model_npz:
+            with np.load(io.BytesIO(prof.model_npz)) as z:
+                scheme.load_arrays({k: z[k] for k in z.files})
+        rng = np.random.default_rng(np.random.SeedSequence(int(seed_hex, 16)))
+        return PINGAgent(scheme, AgentConfig(mode="ping", mpc=self.models["mpc"]), rng)
+
+    def open_live(self, row: db.SessionRow) -> Live:
+        """The session ``row`` in memory (rebuilt from the database after a restart)."""
+        if row.id in self.live:
+            return self.live[row.id]
+        plan = self.plan_of(row.map_id, row.user_id)
+        route = plan_route_ends(plan, row.start, row.goal)
+        policy = self.new_policy(row.policy, row.user_id, row.id)
+        guide = Guide(
+            plan,
+            route,
+            policy,
+            dt_s=self.config.dt_s,
+            estimate_period_s=self.config.estimate_period_s,
+        )
+        live = Live(
+            row.id,
+            row.user_id,
+            row.map_id,
+            row.policy,
+            guide,
+            agent=policy if row.policy == "ping" else None,
+            counted_s=row.walked_s,
+            bucket=float(self.config.rate_burst),
+        )
+        self.live[row.id] = live
+        return live
+
+    def allow(self, live: Live) -> bool:
+        """Token bucket of the session: False when it sends faster than the rate limit."""
+        now = time.monotonic()
+        cfg = self.config
+        live.bucket = min(
+            float(cfg.rate_burst), live.bucket + (now - live.bucket_t) * cfg.rate_per_s
+        )
+        live.bucket_t = now
+        if live.bucket < 1.0:
+            return False
+        live.bucket -= 1.0
+        return True
+
+    def walked_s(self, live: Live) -> float:
+        g = live.guide
+        return g.n_estimates * g.ticks_per_estimate * g.dt_s
+
+    def commit(self, live: Live, frame: dict[str, Any], *, ended: bool = False) -> None:
+        """Record a decision: its instructions, the session's progress and, when the
+        agent's model was updated, the profile; all in one transaction."""
+        agent = live.agent
+        new_updates = [] if agent is None else agent.updates[live.saved_updates :]
+        walked = self.walked_s(live)
+        if not frame.get("instructions") and not new_updates and not ended:
+            return
+        with self.factory.begin() as s:
+            for ins in frame.get("instructions", []):
+                s.add(
+                    db.EventRow(
+                        session_id=live.row_id,
+                        t_s=ins["at_s"],
+                        kind="instruction",
+                        payload_json=json.dumps(ins),
+                    )
+                )
+            row = s.get(db.SessionRow, live.row_id)
+            assert row is not None
+            row.last_t_s = max(row.last_t_s, float(frame.get("t_s", 0.0)))
+            row.status = "ended" if ended else "walking"
+            if new_updates or ended:
+                prof = s.get(db.Profile, live.user_id)
+                if prof is None:
+                    prof = db.Profile(
+                        user_id=live.user_id, walks=0, walk_s=0.0, updates=0, rejected=0
+                    )
+                    prof.history_json = "[]"
+                    s.add(prof)
+                prof.walk_s = (prof.walk_s or 0.0) + max(0.0, walked - live.counted_s)
+                row.walked_s = walked
+                if new_updates:
+                    buf = io.BytesIO()
+                    np.savez(buf, **live.agent.model.arrays())
+                    prof.model_npz = buf.getvalue()
+                    prof.updates = (prof.updates or 0) + sum(u["accepted"] for u in new_updates)
+                    prof.rejected = (prof.rejected or 0) + sum(
+                        not u["accepted"] for u in new_updates
+                    )
+                    hist = json.loads(prof.history_json or "[]")
+                    hist.extend(_update_record(u) for u in new_updates)
+                    prof.history_json = json.dumps(hist)
+                if ended:
+                    prof.walks = (prof.walks or 0) + 1
+                prof.updated_s = time.time()
+        live.counted_s = walked if (new_updates or ended) else live.counted_s
+        live.saved_updates += len(new_updates)
+
+
+def _update_record(u: dict[str, Any]) -> dict[str, Any]:
+    def num(v: Any) -> float | None:
+        return round(float(v), 6) if v is not None and math.isfinite(float(v)) else None
+
+    return {
+        "t_walk_s": num(u["t_walk_s"]),
+        "accepted": bool(u["accepted"]),
+        "loss_before": num(u["loss_before"]),
+        "loss_after": num(u["loss_after"]),
+        "reason": u.get("reason", ""),
+    }
+
+
+def load_experts(config: ServiceConfig, say: Any = print) -> dict[str, Any]:
+    """PING's pretrained experts, as the demo makes them (cached; trained on first use),
+    with the planner settings: ``spec``, ``experts``, ``expert_names``, ``units``, ``mpc``."""
+    from pingnav.cache import cache_root
+    from pingnav.experiments.demo import DemoConfig, pretrained_experts
+
+    demo = DemoConfig()
+    if config.experts == "quick":
+        demo = demo.quick()
+    if config.cohort_users:
+        demo = replace(demo, cohort=replace(demo.cohort, n_users=config.cohort_users))
+    if config.expert_updates:
+        demo = replace(demo, expert_updates=config.expert_updates)
+    if config.mpc_candidates:
+        demo = replace(demo, mpc=replace(demo.mpc, n_candidates=config.mpc_candidates))
+    say(f"loading PING's experts ({config.experts}) from the cache in {cache_root()}")
+    t0 = time.perf_counter()
+    models, reused = pretrained_experts(demo)
+    if not all(reused.values()):
+        say(f"trained them once, in {time.perf_counter() - t0:.0f} s (cached for next time)")
+    return {**models, "mpc": demo.mpc}
+
+
+def load_uploaded(files: dict[str, str]) -> FloorPlan:
+    """The map of uploaded ``files`` (file name -> text), read as ``pingnav route`` reads
+    a file or folder; a :class:`~pingnav.errors.MapError` names the uploaded file."""
+    from pingnav.building.io import load_map
+
+    for name in files:
+        if not name or "/" in name or "\\" in name or name.startswith("."):
+            raise ServiceError("is not a plain file name", file=name, item="files")
+    with tempfile.TemporaryDirectory(prefix="pingnav-map-") as tmp:
+        folder = Path(tmp)
+        for name, text in files.items():
+            (folder / name).write_text(text, encoding="utf-8")
+        target = folder / next(iter(files)) if len(files) == 1 else folder
+        try:
+            return load_map(target, strict=True)
+        except PingnavError as e:
+            if e.file is not None:
+                e.file = Path(e.file).name if Path(e.file) != folder else "(the upload)"
+                e.args = (e.message,)
+            raise
+
+
+def plan_route_ends(plan: FloorPlan, start: str, goal: str) -> Route:
+    from pingnav.building.route import plan_route
+
+    return plan_route(plan, start, goal)
+
+
+def route_summary(route: Route) -> dict[str, Any]:
+    j = route.to_json()
+    return {
+        "start": j["start"],
+        "goal": j["goal"],
+        "length_m": j["length_m"],
+        "floors": j["floors"],
+        "turns": j["turns"],
+        "floor_changes": j["floor_changes"],
+    }
+
+
+def _error_detail(e: PingnavError) -> dict[str, Any]:
+    return {"file": e.file, "item": e.item, "problem": e.problem, "message": e.message}
+
+
+# ---------------------------------------------------------------------------- the app
+def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
+    """The guidance service (see the module docstring)."""
+    svc = Service(config)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> Any:
+        await asyncio.to_thread(svc.load, say)
+        svc.batcher.start()
+        say("pingnav service ready")
+        yield
+        await svc.batcher.stop()
+
+    app = FastAPI(
+        title="pingnav guidance service",
+        version="1",
+        summary="PING and NavCog's rules for a navigation app: sessions, profiles, live view",
+        lifespan=lifespan,
+    )
+    app.state.service = svc
+
+    @app.exception_handler(PingnavError)
+    async def _pingnav_error(_r: Request, e: PingnavError) -> JSONResponse:
+        return JSONResponse({"detail": _error_detail(e)}, status_code=422)
+
+    def auth(request: Request) -> str:
+        return svc.user_of(bearer(request.headers.get("authorization")))
+
+    @app.get("/v1/health")
+    async def health() -> dict[str, Any]:
+        """200 once the service is ready (maps and experts loaded)."""
+        return {
+            "status": "ok",
+            "ping": svc.models is not None,
+            "sessions": len(svc.live),
+            "maps": sorted(svc.plans),
+        }
+
+    @app.post("/v1/users", status_code=201)
+    async def new_user() -> dict[str, str]:
+        """A new user: its id and bearer token (shown once, stored hashed)."""
+        token = new_token()
+        uid = db.new_id()
+        with svc.factory.begin() as s:
+            s.add(db.User(id=uid, token_sha256=token_hash(token), created_s=time.time()))
+        return {"id": uid, "token": token}
+
+    @app.get("/v1/users/{user_id}/profile")
+    async def profile(user_id: str, me: str = Depends(auth)) -> dict[str, Any]:
+        """The user's walks, minutes, model updates and the adaptation so far."""
+        if user_id != me:
+            raise HTTPException(403, "a token sees its own user's profile only")
+        with svc.factory() as s:
+            prof = s.get(db.Profile, user_id)
+        if prof is None:
+            return {
+                "user": user_id,
+                "walks": 0,
+                "minutes": 0.0,
+                "updates": 0,
+                "rejected": 0,
+                "adaptation": [],
+                "has_model": False,
+            }
+        return {
+            "user": user_id,
+            "walks": prof.walks,
+            "minutes": round(prof.walk_s / 60.0, 3),
+            "updates": prof.updates,
+            "rejected": prof.rejected,
+            "adaptation": json.loads(prof.history_json or "[]"),
+            "has_model": prof.model_npz is not None,
+        }
+
+    @app.post("/v1/maps", status_code=201)
+    async def upload_map(body: MapUpload, me: str = Depends(auth)) -> dict[str, Any]:
+        """Upload a map; 422 naming the file, the item and the problem when it is bad."""
+        plan = await asyncio.to_thread(load_uploaded, body.files)
+        mid = db.new_id()
+        with svc.factory.begin() as s:
+            s.add(
+                db.MapRow(
+                    id=mid,
+                    owner_id=me,
+                    name=body.name,
+                    files_json=json.dumps(body.files),
+                    created_s=time.time(),
+                )
+            )
+        svc.plans[mid] = plan
+        return {
+            "id": mid,
+            "name": body.name,
+            "floors": sorted(plan.floors),
+            "routes": sorted(plan.provenance.get("routes", {})),
+        }
+
+    @app.post("/v1/sessions", status_code=201)
+    async def new_session(body: SessionRequest, me: str = Depends(auth)) -> dict[str, Any]:
+        """Start a walk; answers with the route (length, turns, floors) and the stream."""
+        if body.policy not in POLICIES:
+            raise HTTPException(422, f"policy must be one of {', '.join(POLICIES)}")
+        if body.policy == "ping" and svc.models is None:
+            raise HTTPException(422, "this server runs without PING's experts (--experts none)")
+        plan = svc.plan_of(body.map, me)
+        start, goal = body.from_, body.to
+        if body.route is not None:
+            named = plan.provenance.get("routes", {})
+            if body.route not in named:
+                known = ", ".join(sorted(named)) or "none"
+                raise HTTPException(422, f"map has no route {body.route!r} (known: {known})")
+            start, goal = named[body.route]
+        if not start or not goal:
+            raise HTTPException(422, "give route, or from and to")
+        route = await asyncio.to_thread(plan_route_ends, plan, str(start), str(goal))
+        sid = db.new_id()
+        summary = route_summary(route)
+        with svc.factory.begin() as s:
+            s.add(
+                db.SessionRow(
+                    id=sid,
+                    user_id=me,
+                    map_id=body.map,
+                    start=str(start),
+                    goal=str(goal),
+                    policy=body.policy,
+                    status="created",
+                    route_json=json.dumps(summary),
+                    last_t_s=0.0,
+                    walked_s=0.0,
+                    created_s=time.time(),
+                )
+            )
+        return {
+            "id": sid,
+            "policy": body.policy,
+            "map": body.map,
+            "route": summary,
+            "stream": f"/v1/sessions/{sid}/stream",
+        }
+
+    def session_row(sid: str, me: str) -> db.SessionRow:
+        with svc.factory() as s:
+            row = s.get(db.SessionRow, sid)
+        if row is None:
+            raise HTTPException(404, f"no session {sid!r}")
+        if row.user_id != me:
+            raise HTTPException(403, "that session belongs to another user")
+        return row
+
+    @app.get("/v1/sessions/{sid}")
+    async def get_session(sid: str, me: str = Depends(auth)) -> dict[str, Any]:
+        """A session: status, route, the instructions given so far."""
+        row = session_row(sid, me)
+        with svc.factory() as s:
+            evs = s.scalars(
+                select(db.EventRow).where(db.EventRow.session_id == sid).order_by(db.EventRow.id)
+            ).all()
+        return {
+            "id": sid,
+            "status": row.status,
+            "policy": row.policy,
+            "map": row.map_id,
+            "route": json.loads(row.route_json),
+            "last_t_s": row.last_t_s,
+            "instructions": [json.loads(e.payload_json) for e in evs],
+        }
+
+    @app.websocket("/v1/sessions/{sid}/stream")
+    async def stream(ws: WebSocket, sid: str) -> None:
+        token = bearer(ws.headers.get("authorization")) or ws.query_params.get("token")
+        try:
+            me = svc.user_of(token)
+            row = session_row(sid, me)
+            if row.status == "ended":
+                raise HTTPException(409, "that session has ended")
+            resumed = sid in svc.live or row.status == "walking"
+            live = await asyncio.to_thread(svc.open_live, row)
+        except HTTPException as e:
+            await ws.send_denial_response(JSONResponse({"detail": e.detail}, e.status_code))
+            return
+        await ws.accept()
+        live.connected = True
+        await ws.send_json(
+            {
+                "type": "hello",
+                "session": sid,
+                "resumed": resumed,
+                "last_t_s": row.last_t_s,
+                "policy": row.policy,
+                "rate_per_s": config.rate_per_s,
+                "rate_burst": config.rate_burst,
+                "route": json.loads(row.route_json),
+            }
+        )
+        floors = set(live.guide.plan.floors)
+        try:
+            while True:
+                msg = await ws.receive()
+                if msg["type"] == "websocket.disconnect":
+                    break
+                text = msg.get("text")
+                if text is None:
+                    text = msg.get("bytes") or b""
+                if not svc.allow(live):
+                    await ws.send_json(
+                        {
+                            "type": "error",
+                            "field": "frame",
+                            "problem": "rate limit: too many messages, dropped",
+                        }
+                    )
+                    continue
+                try:
+                    m = parse(text, max_bytes=config.max_frame_bytes, floors=floors)
+                    if isinstance(m, AppEvent):
+                        ended = await handle_event(live, m)
+                        if ended:
+                            await ws.send_json({"type": "ended", "reason": "the app ended it"})
+                            await ws.close()
+                            return
+                        continue
+                    live.guide.check(m)
+                except BadMessage as e:
+                    await ws.send_json(e.frame())
+                    continue
+                t0 = time.perf_counter()
+                gen = live.guide.steps(m)
+                if live.agent is None:
+                    from pingnav.planning.batch import drive
+
+                    frame = drive(gen)
+                else:
+                    frame = await svc.batcher.submit(gen)
+                ms = (time.perf_counter() - t0) * 1000.0
+                svc.decision_ms.append(ms)
+                frame["decision_ms"] = round(ms, 3)
+                if frame["instructions"] or (
+                    live.agent is not None and len(live.agent.updates) > live.saved_updates
+                ):
+                    await asyncio.to_thread(svc.commit, live, frame)
+                await ws.send_json(frame)
+        except WebSocketDisconnect:
+            pass
+        finally:
+            live.connected = False
+
+    async def handle_event(live: Live, ev: AppEvent) -> bool:
+        g = live.guide
+        if ev.event == "speech_done":
+            g.speech_done(ev.t_s)
+        elif ev.event == "paused":
+            g.paused = True
+        elif ev.event == "resumed":
+            g.paused = False
+        elif ev.event == "ended":
+            await asyncio.to_thread(svc.commit, live, {"t_s": ev.t_s}, ended=True)
+            svc.live.pop(live.row_id, None)
+            return True
+        return False
+
+    # -------------------------------------------------------------- live view
+    @app.get("/live", response_class=HTMLResponse, include_in_schema=False)
+    async def live_page() -> str:
+        """The live view (self-contained: no external assets); give the token as
+        ``/live#token=...``."""
+        return resources.files("pingnav.service").joinpath("live.html").read_text("utf-8")
+
+    @app.get("/v1/live/sessions")
+    async def live_sessions(me: str = Depends(auth)) -> list[dict[str, Any]]:
+        """The user's sessions running now."""
+        return [
+            {
+                "id": lv.row_id,
+                "policy": lv.policy,
+                "map": lv.map_id,
+                "connected": lv.connected,
+                "estimates": lv.guide.n_estimates,
+                "instructions": len(lv.guide.given),
+            }
+            for lv in svc.live.values()
+            if lv.user_id == me
+        ]
+
+    @app.get("/v1/live/sessions/{sid}")
+    async def live_session(sid: str, since: int = 0, me: str = Depends(auth)) -> dict[str, Any]:
+        """One running session for the live view: its floor plan and route (with
+        ``since=0``), the estimates and instructions after the ``since``-th estimate,
+        and the model's predicted path (PING only)."""
+        row = session_row(sid, me)
+        lv = svc.live.get(sid)
+        if lv is None:
+            raise HTTPException(404, f"session {sid!r} is not running")
+        g = lv.guide
+        out: dict[str, Any] = {
+            "id": sid,
+            "policy": row.policy,
+            "estimates": g.n_estimates,
+            "trail": [list(p) for p in g.trail[since:]],
+            "instructions": [
+                {"at_s": i["at_s"], "text": i["text"], "type": i["type"]} for i in g.given
+            ],
+            "done_at_s": g.done_at_s,
+        }
+        if since == 0:
+            out["plan"] = plan_outline(g.plan)
+            out["route"] = {
+                "points": np.round(g.route.points, 2).tolist(),
+                "floors": g.route.point_floors.astype(int).tolist(),
+            }
+        return out
+
+    return app
+
+
+def plan_outline(plan: FloorPlan) -> dict[str, Any]:
+    """The floors' free space as rings of points [m] (simplified to 0.2 m), by floor."""
+    out: dict[str, Any] = {}
+    for level, fl in plan.floors.items():
+        rings: list[list[list[float]]] = []
+        for poly in (
+            fl.free_space.simplify(0.2).geoms
+            if hasattr(fl.free_space.simplify(0.2), "geoms")
+            else [fl.free_space.simplify(0.2)]
+        ):
+            rings.append(np.round(np.asarray(poly.exterior.coords), 2).tolist())
+            rings.extend(np.round(np.asarray(r.coords), 2).tolist() for r in poly.interiors)
+        out[str(level)] = rings
+    return out

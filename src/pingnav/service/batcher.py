@@ -1,0 +1,108 @@
+"""Decisions of concurrent sessions served together, as the engine batches walkers.
+
+Sessions hand :meth:`Batcher.submit` a :mod:`pingnav.planning.batch` computation (a
+generator that yields model requests and returns its answer). Computations that arrive
+within ``window_s`` of each other are stepped in lockstep in one worker thread: round
+after round, every pending request is handed to :func:`pingnav.planning.batch.execute`
+at once (compatible requests in one model call), so the event loop keeps serving the
+sockets while the models run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Generator
+from typing import Any
+
+from pingnav.planning.batch import execute
+
+
+class Batcher:
+    """Lockstep execution of computations submitted from the event loop."""
+
+    def __init__(self, window_s: float) -> None:
+        self.window_s = window_s
+        self._jobs: list[tuple[Generator[Any, Any, Any], asyncio.Future[Any]]] = []
+        self._wake = asyncio.Event()
+        self._task: asyncio.Task[None] | None = None
+        self.rounds = 0
+        """Batches served so far."""
+        self.largest = 0
+        """Most computations served in one batch."""
+
+    def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run())
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+
+    async def submit(self, gen: Generator[Any, Any, Any]) -> Any:
+        """The value ``gen`` returns, its requests served with those of other sessions."""
+        fut: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
+        self._jobs.append((gen, fut))
+        self._wake.set()
+        return await fut
+
+    async def _run(self) -> None:
+        while True:
+            await self._wake.wait()
+            if self.window_s > 0:
+                await asyncio.sleep(self.window_s)
+            jobs, self._jobs = self._jobs, []
+            self._wake.clear()
+            if not jobs:
+                continue
+            self.rounds += 1
+            self.largest = max(self.largest, len(jobs))
+            results = await asyncio.to_thread(serve_lockstep, [g for g, _ in jobs])
+            for (_, fut), (ok, value) in zip(jobs, results, strict=True):
+                if fut.done():
+                    continue
+                if ok:
+                    fut.set_result(value)
+                else:
+                    fut.set_exception(value)
+
+
+def serve_lockstep(gens: list[Generator[Any, Any, Any]]) -> list[tuple[bool, Any]]:
+    """Run every computation of ``gens`` to its end, their requests served together
+    round by round. Returns ``(True, value)`` or ``(False, exception)`` per computation."""
+    out: list[tuple[bool, Any]] = [(False, None)] * len(gens)
+    pending: dict[int, Any] = {}
+    for k, g in enumerate(gens):
+        _advance(k, g, None, True, pending, out)
+    while pending:
+        keys = list(pending)
+        try:
+            answers = execute([pending[k] for k in keys])
+        except Exception as e:  # a bad request fails its round's computations only
+            for k in keys:
+                out[k] = (False, e)
+                del pending[k]
+            break
+        for k, answer in zip(keys, answers, strict=True):
+            _advance(k, gens[k], answer, False, pending, out)
+    return out
+
+
+def _advance(
+    k: int,
+    gen: Generator[Any, Any, Any],
+    answer: Any,
+    first: bool,
+    pending: dict[int, Any],
+    out: list[tuple[bool, Any]],
+) -> None:
+    try:
+        pending[k] = next(gen) if first else gen.send(answer)
+    except StopIteration as stop:
+        pending.pop(k, None)
+        out[k] = (True, stop.value)
+    except Exception as e:
+        pending.pop(k, None)
+        out[k] = (False, e)

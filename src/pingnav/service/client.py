@@ -1,0 +1,215 @@
+"""The reference client (``pingnav client replay``): simulated walkers guided by a service.
+
+Each walker is the project's own (the walker, the phone's sensors and the localizer of
+``pingnav simulate``, from the same root seed), walking in a
+:class:`~pingnav.engine.walk.GuidedWalk` whose instructions come from the service: at
+every estimate (every 0.5 s of the walk) the client sends it, with whether speech is
+playing, and delivers the answered instructions at the ticks they are for. With the
+``navcog`` policy such a walk equals the walk run in-process (``pingnav simulate``).
+
+``realtime``: pace the walk at the wall clock (an estimate every 0.5 s, as a phone sends
+them); otherwise as fast as the service answers.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pingnav.errors import PingnavError
+from pingnav.service.protocol import instruction_from_wire
+
+
+class ClientError(PingnavError):
+    """The service refused or broke a replayed walk."""
+
+
+@dataclass
+class RemotePolicy:
+    """The service's policy as the engine sees it: only its name and when it is done."""
+
+    name: str
+    done: bool = False
+
+    def reset(self, route: Any, plan: Any) -> None:
+        self.done = False
+
+    def act(self, obs: Any) -> list[Any]:
+        raise ClientError("a replayed walk gets its instructions from the service")
+
+
+@dataclass
+class ReplayStats:
+    """What the client measured across walks."""
+
+    latency_ms: list[float] = field(default_factory=list)
+    """Round trip of every estimate to its decision [ms]."""
+    decision_ms: list[float] = field(default_factory=list)
+    """The service's own decision time of every estimate [ms]."""
+    sent: int = 0
+    answered: int = 0
+    errors: list[dict[str, Any]] = field(default_factory=list)
+
+
+def new_user(url: str) -> dict[str, str]:
+    """A new user of the service at ``url``: ``id`` and ``token``."""
+    import httpx
+
+    r = httpx.post(f"{url}/v1/users", timeout=30.0)
+    r.raise_for_status()
+    out: dict[str, str] = r.json()
+    return out
+
+
+async def replay_walk(
+    url: str,
+    token: str,
+    route_name: str,
+    seed: int,
+    policy: str,
+    *,
+    population: str = "study",
+    max_time_s: float = 900.0,
+    realtime: bool = False,
+    stats: ReplayStats | None = None,
+    timeout_s: float = 60.0,
+) -> dict[str, Any]:
+    """One walk through the service; its metrics (the keys of ``pingnav simulate``'s
+    ``metrics.json``) with ``session`` and ``instructions`` (text and onset)."""
+    import httpx
+    from websockets.asyncio.client import connect
+
+    from pingnav.building.default import ROUTES, default_building
+    from pingnav.building.route import plan_route
+    from pingnav.engine.walk import GuidedWalk, WalkConfig
+    from pingnav.experiments.simulate import SimulateConfig, simulate_parts
+
+    if route_name not in ROUTES:
+        raise ClientError(f"unknown route {route_name!r} (known: {', '.join(sorted(ROUTES))})")
+    stats = stats if stats is not None else ReplayStats()
+    headers = {"Authorization": f"Bearer {token}"}
+    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=timeout_s) as http:
+        r = await http.post("/v1/sessions", json={"route": route_name, "policy": policy})
+        if r.status_code != 201:
+            raise ClientError(f"the service refused the session: {r.status_code} {r.text}")
+        sid = r.json()["id"]
+    plan = default_building()
+    route = plan_route(plan, *ROUTES[route_name])
+    cfg = SimulateConfig(route=route_name, seed=seed, population=population)
+    parts = simulate_parts(plan, route, cfg)
+    remote = RemotePolicy(policy)
+    wcfg = WalkConfig(max_time_s=max_time_s)
+    walk = GuidedWalk(
+        plan, route, parts["walker"], parts["sensors"], parts["localizer"], remote, wcfg
+    )
+    per = max(1, round(0.5 / wcfg.dt_s))
+    ws_url = url.replace("http://", "ws://").replace("https://", "wss://")
+    done_at: float | None = None
+    t_wall0 = time.monotonic()
+    async with connect(f"{ws_url}/v1/sessions/{sid}/stream", additional_headers=headers) as ws:
+        hello = json.loads(await asyncio.wait_for(ws.recv(), timeout_s))
+        if hello.get("type") != "hello":
+            raise ClientError(f"the service did not greet: {hello}")
+        gap_s = 1.02 / float(hello.get("rate_per_s") or 1e9)  # stay within the rate limit
+        t_sent = -1e9
+        while not walk.finished:
+            e = walk.estimate
+            t = walk.t_s
+            msg = {
+                "type": "estimate",
+                "t_s": t,
+                "x": e.x,
+                "y": e.y,
+                "floor": int(e.floor),
+                "heading_rad": e.heading_rad,
+                "speaking": walk.speech.speaking(t),
+            }
+            wait = t_sent + gap_s - time.monotonic()
+            if wait > 0 and not realtime:
+                await asyncio.sleep(wait)
+            t_sent = time.monotonic()
+            t0 = time.perf_counter()
+            await ws.send(json.dumps(msg))
+            stats.sent += 1
+            reply = json.loads(await asyncio.wait_for(ws.recv(), timeout_s))
+            while reply.get("type") == "error":
+                stats.errors.append(reply)
+                raise ClientError(f"the service refused an estimate: {reply}")
+            stats.latency_ms.append((time.perf_counter() - t0) * 1000.0)
+            stats.answered += 1
+            stats.decision_ms.append(float(reply.get("decision_ms", 0.0)))
+            done_at = reply.get("done_at_s")
+            by_tick: dict[int, list[Any]] = {}
+            for w in reply["instructions"]:
+                by_tick.setdefault(round(w["at_s"] / wcfg.dt_s), []).append(
+                    instruction_from_wire(w)
+                )
+            for _ in range(per):
+                remote.done = done_at is not None and walk.t_s >= done_at - 1e-9
+                if walk.begin() is None:
+                    break
+                walk.advance(by_tick.get(walk.i, []))
+            if realtime:
+                lag = t_wall0 + walk.t_s - time.monotonic()
+                if lag > 0:
+                    await asyncio.sleep(lag)
+        await ws.send(json.dumps({"type": "event", "event": "ended", "t_s": walk.t_s}))
+        try:
+            await asyncio.wait_for(ws.recv(), timeout_s)
+        except Exception:  # the service closes the stream after "ended"
+            pass
+    log = walk.log()
+    return {
+        **log.metrics,
+        "session": sid,
+        "instructions": [
+            {"onset_s": round(ev.onset_s, 3), "text": ev.instruction.text()} for ev in log.events
+        ],
+    }
+
+
+async def replay_many(
+    url: str,
+    route_name: str,
+    seed: int,
+    policy: str,
+    walkers: int,
+    *,
+    token: str | None = None,
+    realtime: bool = False,
+    max_time_s: float = 900.0,
+    stats: ReplayStats | None = None,
+) -> list[dict[str, Any]]:
+    """``walkers`` walks at once (walker ``k`` from seed ``seed + k``), each as its own
+    user unless ``token`` is given."""
+
+    async def one(k: int) -> dict[str, Any]:
+        tok = token or (await asyncio.to_thread(new_user, url))["token"]
+        return await replay_walk(
+            url,
+            tok,
+            route_name,
+            seed + k,
+            policy,
+            realtime=realtime,
+            max_time_s=max_time_s,
+            stats=stats,
+        )
+
+    return list(await asyncio.gather(*(one(k) for k in range(walkers))))
+
+
+def percentiles(values: list[float]) -> dict[str, float | None]:
+    """p50 and p99 of ``values`` (None when empty)."""
+    if not values:
+        return {"p50": None, "p99": None}
+    a = np.asarray(values, dtype=float)
+    return {
+        "p50": round(float(np.percentile(a, 50)), 3),
+        "p99": round(float(np.percentile(a, 99)), 3),
+    }

@@ -1,0 +1,365 @@
+"""The guidance service (``pingnav serve``) and its reference client, over real sockets.
+
+Every server here is a subprocess listening on 127.0.0.1 on a free port, started and
+stopped by a fixture, waited for with a deadline. The navcog server runs without PING's
+experts; the PING server trains tiny experts once into the session's private cache.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import os
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from websockets.sync.client import connect
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+START_TIMEOUT_S = 300.0
+"""A server must answer /v1/health within this long (the PING server trains its tiny
+experts first)."""
+TINY_PING = ["--cohort-users", "2", "--expert-updates", "20", "--mpc-candidates", "16"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Server:
+    url: str
+    db: Path
+    proc: subprocess.Popen[bytes]
+    args: list[str]
+    env: dict[str, str]
+    log: Path
+
+    def start(self) -> None:
+        self.proc = _spawn(self.args, self.env, self.log)
+        _wait_ready(self)
+
+    def kill(self) -> None:
+        """SIGKILL, as a crash would."""
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=30)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+
+
+def _spawn(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
+    fh = log.open("ab")
+    return subprocess.Popen(
+        [sys.executable, "-m", "pingnav.cli", "serve", *args], env=env, stdout=fh, stderr=fh
+    )
+
+
+def _wait_ready(server: Server) -> None:
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if server.proc.poll() is not None:
+            raise AssertionError(f"the server exited: {server.log.read_text()[-2000:]}")
+        try:
+            if httpx.get(f"{server.url}/v1/health", timeout=2.0).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.3)
+    server.stop()
+    raise AssertionError(f"the server did not get ready in {START_TIMEOUT_S} s")
+
+
+def start_server(root: Path, extra: list[str]) -> Server:
+    port = free_port()
+    db = root / "state.sqlite3"
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        "PINGNAV_DATA": str(root / "data"),
+    }
+    args = ["--host", "127.0.0.1", "--port", str(port), "--db", f"sqlite:///{db}", *extra]
+    server = Server(f"http://127.0.0.1:{port}", db, None, args, env, root / "server.log")  # type: ignore[arg-type]
+    server.start()
+    return server
+
+
+@pytest.fixture(scope="module")
+def navcog_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    server = start_server(tmp_path_factory.mktemp("navcog-server"), ["--experts", "none"])
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="module")
+def ping_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    server = start_server(tmp_path_factory.mktemp("ping-server"), TINY_PING)
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+def user(url: str) -> dict[str, str]:
+    r = httpx.post(f"{url}/v1/users", timeout=10)
+    assert r.status_code == 201, r.text
+    out: dict[str, str] = r.json()
+    return out
+
+
+def auth(tok: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {tok}"}
+
+
+# ---------------------------------------------------------------------------- replay
+def test_navcog_replay_equals_the_in_process_walk(navcog_server: Server) -> None:
+    from pingnav.building.default import ROUTES, default_building
+    from pingnav.building.route import plan_route
+    from pingnav.experiments.simulate import SimulateConfig, simulate_walk
+    from pingnav.service.client import replay_walk
+
+    tok = user(navcog_server.url)["token"]
+    for route_name, seed in (("route1", 3), ("route2", 11)):
+        remote = asyncio.run(replay_walk(navcog_server.url, tok, route_name, seed, "navcog"))
+        plan = default_building()
+        route = plan_route(plan, *ROUTES[route_name])
+        log, _ = simulate_walk(plan, route, SimulateConfig(route=route_name, seed=seed))
+        local = [{"onset_s": round(e.onset_s, 3), "text": e.instruction.text()} for e in log.events]
+        assert remote["instructions"] == local, route_name
+        assert remote["duration_s"] == log.metrics["duration_s"]
+        assert {k: remote[k] for k in log.metrics} == log.metrics
+
+
+def test_client_replay_cli_prints_simulate_metrics(navcog_server: Server) -> None:
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pingnav.cli",
+            "client",
+            "replay",
+            "--url",
+            navcog_server.url,
+            "--route",
+            "route3",
+            "--seed",
+            "5",
+            "--policy",
+            "navcog",
+            "--walkers",
+            "2",
+            "--json",
+        ],
+        env=navcog_server.env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    walks = json.loads(out.stdout)
+    assert len(walks) == 2
+    assert {"duration_s", "arrived", "n_instructions", "on_path_fraction"} <= set(walks[0])
+    assert walks[0]["session"] != walks[1]["session"]
+
+
+# ---------------------------------------------------------------------------- auth
+def test_auth_401_403_and_tokens_stored_hashed(navcog_server: Server) -> None:
+    url = navcog_server.url
+    a, b = user(url), user(url)
+    assert httpx.get(f"{url}/v1/users/{a['id']}/profile").status_code == 401
+    bad = httpx.get(f"{url}/v1/users/{a['id']}/profile", headers=auth("png_nope"))
+    assert bad.status_code == 401
+    assert (
+        httpx.get(f"{url}/v1/users/{a['id']}/profile", headers=auth(a["token"])).status_code == 200
+    )
+    assert (
+        httpx.get(f"{url}/v1/users/{a['id']}/profile", headers=auth(b["token"])).status_code == 403
+    )
+    r = httpx.post(
+        f"{url}/v1/sessions", json={"route": "route1", "policy": "navcog"}, headers=auth(a["token"])
+    )
+    assert r.status_code == 201
+    sid = r.json()["id"]
+    assert r.json()["route"]["length_m"] > 0 and r.json()["route"]["turns"]
+    assert httpx.get(f"{url}/v1/sessions/{sid}", headers=auth(b["token"])).status_code == 403
+    assert httpx.post(f"{url}/v1/sessions", json={"route": "route1"}).status_code == 401
+    with pytest.raises(Exception, match="403"):
+        connect(
+            f"{url.replace('http', 'ws')}/v1/sessions/{sid}/stream",
+            additional_headers=auth(b["token"]),
+            open_timeout=10,
+        )
+    con = sqlite3.connect(navcog_server.db)
+    try:
+        rows = con.execute("SELECT token_sha256 FROM users").fetchall()
+        dump = "\n".join(con.iterdump())
+    finally:
+        con.close()
+    hashes = {r[0] for r in rows}
+    assert hashlib.sha256(a["token"].encode()).hexdigest() in hashes
+    assert a["token"] not in dump and b["token"] not in dump
+
+
+# ---------------------------------------------------------------------------- maps
+def test_map_upload_is_validated(navcog_server: Server, tmp_path: Path) -> None:
+    from pingnav.building.default import default_building
+    from pingnav.building.native import save_native
+
+    path = tmp_path / "map.geojson"
+    save_native(default_building(), path)
+    text = path.read_text(encoding="utf-8")
+    tok = user(navcog_server.url)["token"]
+    ok = httpx.post(
+        f"{navcog_server.url}/v1/maps",
+        headers=auth(tok),
+        timeout=60,
+        json={"name": "copy", "files": {"copy.geojson": text}},
+    )
+    assert ok.status_code == 201, ok.text
+    assert ok.json()["floors"] == [-1, 1, 3]
+    s = httpx.post(
+        f"{navcog_server.url}/v1/sessions",
+        headers=auth(tok),
+        timeout=60,
+        json={"map": ok.json()["id"], "route": "route2", "policy": "navcog"},
+    )
+    assert s.status_code == 201, s.text
+    d = json.loads(text)
+    for f in d["features"]:
+        if f["properties"].get("kind") == "link":
+            f["properties"]["end"] = "nowhere"
+            bad_link = f["properties"]["id"]
+            break
+    bad = httpx.post(
+        f"{navcog_server.url}/v1/maps",
+        headers=auth(tok),
+        timeout=60,
+        json={"name": "broken", "files": {"broken.geojson": json.dumps(d)}},
+    )
+    assert bad.status_code == 422
+    detail = bad.json()["detail"]
+    assert detail["file"] == "broken.geojson"
+    assert detail["item"] == f"link {bad_link}"
+    assert "nowhere" in detail["problem"]
+
+
+# ---------------------------------------------------------------------------- stream
+def _stream(server: Server, tok: str, policy: str = "navcog") -> tuple[str, Any]:
+    r = httpx.post(
+        f"{server.url}/v1/sessions",
+        json={"route": "route1", "policy": policy},
+        headers=auth(tok),
+        timeout=60,
+    )
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    ws = connect(
+        f"{server.url.replace('http', 'ws')}/v1/sessions/{sid}/stream",
+        additional_headers=auth(tok),
+        open_timeout=60,
+    )
+    return sid, ws
+
+
+def _hello(ws: Any) -> dict[str, Any]:
+    hello: dict[str, Any] = json.loads(ws.recv(timeout=60))
+    assert hello["type"] == "hello"
+    return hello
+
+
+def test_bad_messages_get_an_error_frame_and_the_stream_stays_open(navcog_server: Server) -> None:
+    from pingnav.building.default import ROUTES, default_building
+    from pingnav.building.route import plan_route
+
+    route = plan_route(default_building(), *ROUTES["route1"])
+    x, y, floor, heading = route.pose_at(0.0)
+    good = {
+        "type": "estimate",
+        "t_s": 1.0,
+        "x": x,
+        "y": y,
+        "floor": floor,
+        "heading_rad": heading,
+        "speaking": False,
+    }
+    cases = [
+        ({**good, "x": "3"}, "x"),
+        ({k: v for k, v in good.items() if k != "heading_rad"}, "heading_rad"),
+        (json.dumps({**good, "y": float("nan")}), "y"),
+        ({**good, "floor": 7}, "floor"),
+        ({**good, "speaking": 1}, "speaking"),
+        ({**good, "t_s": 0.5}, "t_s"),  # after the good one at 1.0: time goes backwards
+        ({"type": "teleport"}, "type"),
+        ({"type": "event", "event": "dance", "t_s": 2.0}, "event"),
+        ("not json", "frame"),
+        ("x" * 20000, "frame"),
+    ]
+    tok = user(navcog_server.url)["token"]
+    _, ws = _stream(navcog_server, tok)
+    with ws:
+        _hello(ws)
+        ws.send(json.dumps(good))
+        assert json.loads(ws.recv(timeout=30))["type"] == "decision"
+        for msg, field in cases:
+            ws.send(msg if isinstance(msg, str) else json.dumps(msg))
+            frame = json.loads(ws.recv(timeout=30))
+            assert frame["type"] == "error" and frame["field"] == field, (field, frame)
+            assert frame["problem"]
+        ws.send(json.dumps({**good, "t_s": 1.5}))
+        after = json.loads(ws.recv(timeout=30))
+        assert after["type"] == "decision" and after["seq"] == 2
+
+
+def test_a_flood_is_rate_limited_and_does_not_slow_another_session(navcog_server: Server) -> None:
+    from pingnav.building.default import ROUTES, default_building
+    from pingnav.building.route import plan_route
+
+    route = plan_route(default_building(), *ROUTES["route1"])
+    x, y, floor, heading = route.pose_at(0.0)
+    est = {
+        "type": "estimate",
+        "x": x,
+        "y": y,
+        "floor": floor,
+        "heading_rad": heading,
+        "speaking": False,
+    }
+    tok = user(navcog_server.url)["token"]
+    _, flood = _stream(navcog_server, tok)
+    _, calm = _stream(navcog_server, tok)
+    with flood, calm:
+        _hello(flood)
+        _hello(calm)
+        for k in range(400):
+            flood.send(json.dumps({**est, "t_s": 0.5 * k}))
+        lat = []
+        for k in range(5):
+            t0 = time.perf_counter()
+            calm.send(json.dumps({**est, "t_s": 0.5 * k}))
+            assert json.loads(calm.recv(timeout=30))["type"] == "decision"
+            lat.append(time.perf_counter() - t0)
+        frames = [json.loads(flood.recv(timeout=30)) for _ in range(400)]
+    limited = [f for f in frames if f["type"] == "error"]
+    assert limited and all("rate limit" in f["problem"] for f in limited)
+    assert sorted(lat)[2] < 0.5
