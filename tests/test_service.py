@@ -363,3 +363,88 @@ def test_a_flood_is_rate_limited_and_does_not_slow_another_session(navcog_server
     limited = [f for f in frames if f["type"] == "error"]
     assert limited and all("rate limit" in f["problem"] for f in limited)
     assert sorted(lat)[2] < 0.5
+
+
+# ---------------------------------------------------------------------------- profiles
+def _profile(server: Server, u: dict[str, str]) -> dict[str, Any]:
+    r = httpx.get(f"{server.url}/v1/users/{u['id']}/profile", headers=auth(u["token"]), timeout=30)
+    assert r.status_code == 200, r.text
+    out: dict[str, Any] = r.json()
+    return out
+
+
+def _model_counter(server: Server, uid: str) -> int:
+    """The update counter inside the stored model bytes (the scheme's own count)."""
+    import io
+
+    import numpy as np
+
+    con = sqlite3.connect(server.db)
+    try:
+        (blob,) = con.execute("SELECT model_npz FROM profiles WHERE user_id = ?", (uid,)).fetchone()
+    finally:
+        con.close()
+    with np.load(io.BytesIO(blob)) as z:
+        return int(z["counters"][0])
+
+
+def test_ping_profile_persists_and_the_next_session_starts_from_it(ping_server: Server) -> None:
+    from pingnav.service.client import replay_walk
+
+    u = user(ping_server.url)
+    first = asyncio.run(replay_walk(ping_server.url, u["token"], "route1", 3, "ping"))
+    assert first["arrived"]
+    p1 = _profile(ping_server, u)
+    assert p1["walks"] == 1 and p1["updates"] >= 3 and p1["has_model"]
+    assert p1["minutes"] == pytest.approx(first["duration_s"] / 60.0, abs=0.05)
+    assert len(p1["adaptation"]) == p1["updates"] + p1["rejected"]
+    assert _model_counter(ping_server, u["id"]) == p1["updates"]
+    asyncio.run(replay_walk(ping_server.url, u["token"], "route2", 4, "ping"))
+    p2 = _profile(ping_server, u)
+    assert p2["walks"] == 2 and p2["updates"] > p1["updates"]
+    # the second session's model went on counting from the first one's: it was loaded
+    assert _model_counter(ping_server, u["id"]) == p2["updates"]
+
+
+def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
+    ping_server: Server,
+) -> None:
+    from pingnav.service.client import ReplayWalk
+
+    u = user(ping_server.url)
+    sid, ws = _stream(ping_server, u["token"], "ping")
+    rw = ReplayWalk("route1", 8, "ping")
+    with ws:
+        _hello(ws)
+        while rw.walk.t_s < 70.0:  # two model updates (every 30 s of walking)
+            ws.send(json.dumps(rw.estimate()))
+            rw.apply(json.loads(ws.recv(timeout=60)))
+        ws.send(json.dumps(rw.estimate()))  # in flight when the server dies
+        ping_server.kill()
+    con = sqlite3.connect(ping_server.db)
+    try:
+        committed = con.execute(
+            "SELECT updates FROM profiles WHERE user_id = ?", (u["id"],)
+        ).fetchone()[0]
+        n_ins = con.execute(
+            "SELECT COUNT(*) FROM session_events WHERE session_id = ?", (sid,)
+        ).fetchone()[0]
+    finally:
+        con.close()
+    assert committed == 2
+    assert n_ins == len(rw.walk.events)  # every instruction given was recorded
+    ping_server.start()
+    assert _profile(ping_server, u)["updates"] == committed
+    url = f"{ping_server.url.replace('http', 'ws')}/v1/sessions/{sid}/stream"
+    with connect(url, additional_headers=auth(u["token"]), open_timeout=60) as ws2:
+        hello = _hello(ws2)
+        assert hello["resumed"] and hello["last_t_s"] >= 60.0  # the last commit: an update
+        while not rw.finished:
+            ws2.send(json.dumps(rw.estimate()))
+            rw.apply(json.loads(ws2.recv(timeout=60)))
+        ws2.send(json.dumps({"type": "event", "event": "ended", "t_s": rw.walk.t_s}))
+        assert json.loads(ws2.recv(timeout=30))["type"] == "ended"
+    assert rw.walk.arrived
+    after = _profile(ping_server, u)
+    assert after["updates"] > committed and after["walks"] == 1
+    assert _model_counter(ping_server, u["id"]) == after["updates"]

@@ -66,6 +66,98 @@ def new_user(url: str) -> dict[str, str]:
     return out
 
 
+class ReplayWalk:
+    """One simulated walker (``pingnav simulate``'s, from ``seed``) whose instructions come
+    from a service: :meth:`estimate` is the next message to send, :meth:`apply` walks the
+    ticks a decision frame covers. ``finished`` once the walk has ended."""
+
+    def __init__(
+        self,
+        route_name: str,
+        seed: int,
+        policy: str,
+        *,
+        population: str = "study",
+        max_time_s: float = 900.0,
+    ) -> None:
+        from pingnav.building.default import ROUTES, default_building
+        from pingnav.building.route import plan_route
+        from pingnav.engine.walk import GuidedWalk, WalkConfig
+        from pingnav.experiments.simulate import SimulateConfig, simulate_parts
+
+        if route_name not in ROUTES:
+            known = ", ".join(sorted(ROUTES))
+            raise ClientError(f"unknown route {route_name!r} (known: {known})")
+        plan = default_building()
+        route = plan_route(plan, *ROUTES[route_name])
+        cfg = SimulateConfig(route=route_name, seed=seed, population=population)
+        parts = simulate_parts(plan, route, cfg)
+        self.remote = RemotePolicy(policy)
+        self.dt_s = (wcfg := WalkConfig(max_time_s=max_time_s)).dt_s
+        self.walk = GuidedWalk(
+            plan, route, parts["walker"], parts["sensors"], parts["localizer"], self.remote, wcfg
+        )
+        self.per = max(1, round(0.5 / self.dt_s))
+
+    @property
+    def finished(self) -> bool:
+        return bool(self.walk.finished)
+
+    def estimate(self) -> dict[str, Any]:
+        """The estimate message of now (the localizer's, with the speaker's state)."""
+        w = self.walk
+        e, t = w.estimate, w.t_s
+        return {
+            "type": "estimate",
+            "t_s": t,
+            "x": e.x,
+            "y": e.y,
+            "floor": int(e.floor),
+            "heading_rad": e.heading_rad,
+            "speaking": w.speech.speaking(t),
+        }
+
+    def apply(self, reply: dict[str, Any]) -> None:
+        """Walk the ticks of decision frame ``reply``, delivering its instructions."""
+        if reply.get("type") != "decision":
+            raise ClientError(f"the service refused an estimate: {reply}")
+        done_at = reply.get("done_at_s")
+        by_tick: dict[int, list[Any]] = {}
+        for w in reply["instructions"]:
+            by_tick.setdefault(round(w["at_s"] / self.dt_s), []).append(instruction_from_wire(w))
+        walk = self.walk
+        for _ in range(self.per):
+            self.remote.done = done_at is not None and walk.t_s >= done_at - 1e-9
+            if walk.begin() is None:
+                break
+            walk.advance(by_tick.get(walk.i, []))
+
+    def result(self, sid: str) -> dict[str, Any]:
+        """The walk's metrics (``pingnav simulate``'s keys), ``session``, ``instructions``."""
+        log = self.walk.log()
+        return {
+            **log.metrics,
+            "session": sid,
+            "instructions": [
+                {"onset_s": round(ev.onset_s, 3), "text": ev.instruction.text()}
+                for ev in log.events
+            ],
+        }
+
+
+async def new_session(url: str, token: str, route_name: str, policy: str) -> str:
+    """A new session on the service: its id."""
+    import httpx
+
+    headers = {"Authorization": f"Bearer {token}"}
+    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=60.0) as http:
+        r = await http.post("/v1/sessions", json={"route": route_name, "policy": policy})
+    if r.status_code != 201:
+        raise ClientError(f"the service refused the session: {r.status_code} {r.text}")
+    sid: str = r.json()["id"]
+    return sid
+
+
 async def replay_walk(
     url: str,
     token: str,
@@ -79,37 +171,14 @@ async def replay_walk(
     stats: ReplayStats | None = None,
     timeout_s: float = 60.0,
 ) -> dict[str, Any]:
-    """One walk through the service; its metrics (the keys of ``pingnav simulate``'s
-    ``metrics.json``) with ``session`` and ``instructions`` (text and onset)."""
-    import httpx
+    """One walk through the service (:class:`ReplayWalk`); its :meth:`ReplayWalk.result`."""
     from websockets.asyncio.client import connect
 
-    from pingnav.building.default import ROUTES, default_building
-    from pingnav.building.route import plan_route
-    from pingnav.engine.walk import GuidedWalk, WalkConfig
-    from pingnav.experiments.simulate import SimulateConfig, simulate_parts
-
-    if route_name not in ROUTES:
-        raise ClientError(f"unknown route {route_name!r} (known: {', '.join(sorted(ROUTES))})")
     stats = stats if stats is not None else ReplayStats()
+    rw = ReplayWalk(route_name, seed, policy, population=population, max_time_s=max_time_s)
+    sid = await new_session(url, token, route_name, policy)
     headers = {"Authorization": f"Bearer {token}"}
-    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=timeout_s) as http:
-        r = await http.post("/v1/sessions", json={"route": route_name, "policy": policy})
-        if r.status_code != 201:
-            raise ClientError(f"the service refused the session: {r.status_code} {r.text}")
-        sid = r.json()["id"]
-    plan = default_building()
-    route = plan_route(plan, *ROUTES[route_name])
-    cfg = SimulateConfig(route=route_name, seed=seed, population=population)
-    parts = simulate_parts(plan, route, cfg)
-    remote = RemotePolicy(policy)
-    wcfg = WalkConfig(max_time_s=max_time_s)
-    walk = GuidedWalk(
-        plan, route, parts["walker"], parts["sensors"], parts["localizer"], remote, wcfg
-    )
-    per = max(1, round(0.5 / wcfg.dt_s))
     ws_url = url.replace("http://", "ws://").replace("https://", "wss://")
-    done_at: float | None = None
     t_wall0 = time.monotonic()
     async with connect(f"{ws_url}/v1/sessions/{sid}/stream", additional_headers=headers) as ws:
         hello = json.loads(await asyncio.wait_for(ws.recv(), timeout_s))
@@ -117,18 +186,8 @@ async def replay_walk(
             raise ClientError(f"the service did not greet: {hello}")
         gap_s = 1.02 / float(hello.get("rate_per_s") or 1e9)  # stay within the rate limit
         t_sent = -1e9
-        while not walk.finished:
-            e = walk.estimate
-            t = walk.t_s
-            msg = {
-                "type": "estimate",
-                "t_s": t,
-                "x": e.x,
-                "y": e.y,
-                "floor": int(e.floor),
-                "heading_rad": e.heading_rad,
-                "speaking": walk.speech.speaking(t),
-            }
+        while not rw.finished:
+            msg = rw.estimate()
             wait = t_sent + gap_s - time.monotonic()
             if wait > 0 and not realtime:
                 await asyncio.sleep(wait)
@@ -137,40 +196,22 @@ async def replay_walk(
             await ws.send(json.dumps(msg))
             stats.sent += 1
             reply = json.loads(await asyncio.wait_for(ws.recv(), timeout_s))
-            while reply.get("type") == "error":
+            if reply.get("type") == "error":
                 stats.errors.append(reply)
-                raise ClientError(f"the service refused an estimate: {reply}")
             stats.latency_ms.append((time.perf_counter() - t0) * 1000.0)
             stats.answered += 1
             stats.decision_ms.append(float(reply.get("decision_ms", 0.0)))
-            done_at = reply.get("done_at_s")
-            by_tick: dict[int, list[Any]] = {}
-            for w in reply["instructions"]:
-                by_tick.setdefault(round(w["at_s"] / wcfg.dt_s), []).append(
-                    instruction_from_wire(w)
-                )
-            for _ in range(per):
-                remote.done = done_at is not None and walk.t_s >= done_at - 1e-9
-                if walk.begin() is None:
-                    break
-                walk.advance(by_tick.get(walk.i, []))
+            rw.apply(reply)
             if realtime:
-                lag = t_wall0 + walk.t_s - time.monotonic()
+                lag = t_wall0 + rw.walk.t_s - time.monotonic()
                 if lag > 0:
                     await asyncio.sleep(lag)
-        await ws.send(json.dumps({"type": "event", "event": "ended", "t_s": walk.t_s}))
+        await ws.send(json.dumps({"type": "event", "event": "ended", "t_s": rw.walk.t_s}))
         try:
             await asyncio.wait_for(ws.recv(), timeout_s)
         except Exception:  # the service closes the stream after "ended"
             pass
-    log = walk.log()
-    return {
-        **log.metrics,
-        "session": sid,
-        "instructions": [
-            {"onset_s": round(ev.onset_s, 3), "text": ev.instruction.text()} for ev in log.events
-        ],
-    }
+    return rw.result(sid)
 
 
 async def replay_many(
