@@ -448,3 +448,66 @@ def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
     after = _profile(ping_server, u)
     assert after["updates"] > committed and after["walks"] == 1
     assert _model_counter(ping_server, u["id"]) == after["updates"]
+
+
+# ---------------------------------------------------------------------------- live view
+def test_live_view_draws_a_streaming_walk_in_chromium(navcog_server: Server) -> None:
+    import threading
+
+    from browser import chromium
+
+    from pingnav.service.client import ReplayWalk
+
+    u = user(navcog_server.url)
+    sid, ws = _stream(navcog_server, u["token"])
+    rw = ReplayWalk("route1", 2, "navcog")
+    stop = threading.Event()
+
+    def walk() -> None:
+        with ws:
+            _hello(ws)
+            while not rw.finished and not stop.is_set():
+                ws.send(json.dumps(rw.estimate()))
+                rw.apply(json.loads(ws.recv(timeout=60)))
+                time.sleep(0.05)
+
+    walker = threading.Thread(target=walk, daemon=True)
+    walker.start()
+    try:
+        with chromium() as driver:
+            driver.get(f"{navcog_server.url}/live#token={u['token']}")
+
+            def seen(key: str) -> int:
+                return int(driver.execute_script(f"return +(document.body.dataset.{key} || 0)"))
+
+            def wait_for(cond: Any, what: str, timeout_s: float = 60.0) -> None:
+                deadline = time.monotonic() + timeout_s
+                while time.monotonic() < deadline:
+                    if cond():
+                        return
+                    time.sleep(0.2)
+                raise AssertionError(f"the live view never showed {what}")
+
+            wait_for(lambda: seen("estimates") > 5, "estimates")
+            first = seen("estimates")
+            wait_for(lambda: seen("estimates") > first + 10, "the walk moving on")
+            wait_for(lambda: seen("instructions") > 0, "an instruction")
+            listed = driver.execute_script(
+                "return Array.from(document.querySelectorAll('.s')).map(d => d.dataset.sid)"
+            )
+            assert sid in listed
+            painted = driver.execute_script(
+                "const c = document.getElementById('map'); const d = c.getContext('2d')"
+                ".getImageData(0, 0, c.width, c.height).data; let n = 0;"
+                "for (let i = 0; i < d.length; i += 4) if (d[i + 3] > 0) n++; return n;"
+            )
+            assert painted > 1000  # the floor plan, the route and the trail were drawn
+            severe = [e for e in driver.get_log("browser") if e.get("level") == "SEVERE"]
+            assert not severe, severe
+            fetched = driver.execute_script(
+                "return performance.getEntriesByType('resource').map(e => e.name)"
+            )
+            assert all(f.startswith(navcog_server.url) for f in fetched), fetched
+    finally:
+        stop.set()
+        walker.join(timeout=60)
