@@ -1388,6 +1388,13 @@ def _one_line(text: str) -> str:
     return " ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
+# ---------------------------------------------------------------------------- service
+from pingnav.service import cli as _service  # noqa: E402
+
+cli.add_command(_service.serve)
+cli.add_command(_service.client)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI; a user error prints one line and returns 2."""
     try:
