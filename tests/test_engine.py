@@ -160,3 +160,68 @@ def test_unbatched_config_runs_the_reference_path(models: dict[str, object]) -> 
     rows = run_batch(BatchTask([(0, "mpc_agnostic")], cfg, models))
     ref = run_trial(TrialTask(0, "mpc_agnostic", cfg, models))
     assert {k: rows[0][k] for k in KEYS} == {k: ref[k] for k in KEYS}
+
+
+# ---------------------------------------------------------------------------- any building
+CMU_ROUTE = ("EDITOR_node_1498751018814", "EDITOR_node_1495740151569")
+
+
+def test_navigation_walks_the_cmu_map_and_the_willow_grid(shared_data: object) -> None:
+    from pathlib import Path
+
+    from pingnav.experiments.navigation import walk_routes
+
+    base = Path(str(shared_data)) / "maps"
+    cases = [
+        (str(base / "cmu-hulop"), (CMU_ROUTE,)),
+        (str(base / "willow" / "willow-full-0.05.yaml"), (("n70", "n95"),)),
+    ]
+    for map_spec, routes in cases:
+        cfg = dataclasses.replace(
+            SMALL, map=map_spec, routes=routes, policies=("navcog",), max_time_s=40.0
+        )
+        plan, named = walk_routes(cfg)
+        assert plan.beacons and "beacons_placed" in plan.provenance  # neither map has any
+        (name,) = named
+        assert name == f"{routes[0][0]}:{routes[0][1]}"
+        rows = run_batch(BatchTask([(0, "navcog")], cfg, {}))
+        assert rows[0]["route"] == name and rows[0]["n_instructions"] > 0
+        # the walker moved along the route, on the map's floor
+        true = np.array(rows[0]["_log"]["true"])
+        assert np.hypot(*(true[-1, :2] - true[0, :2])) > 5.0
+
+
+def test_beacons_placed_by_the_rule_stand_on_corridor_walls() -> None:
+    from pingnav.building.default import corridor_beacons, default_building
+
+    plan = default_building()
+    floor_of = {k: n.floor for k, n in plan.nodes.items()}
+    placed = corridor_beacons(plan.links.values(), floor_of, 10.0)
+    assert len(placed) > 50
+    from shapely.geometry import LineString, Point
+
+    walls = [(lk, LineString(lk.coords)) for lk in plan.links.values() if not lk.is_connector]
+    for b in placed[:40]:
+        d = min(
+            abs(line.distance(Point(b.x, b.y)) - lk.width_m / 2.0)
+            for lk, line in walls
+            if floor_of[lk.start] == b.floor
+        )
+        assert d < 1e-6  # half a corridor width from some walkway's centre line
+
+
+def test_map_options_of_the_cli(tmp_path: object, shared_data: object) -> None:
+    from pathlib import Path
+
+    from pingnav.cli import main
+
+    grid = Path(str(shared_data)) / "maps" / "willow" / "willow-full-0.05.yaml"
+    out = Path(str(tmp_path)) / "walk"
+    code = main(
+        ["simulate", "--map", str(grid), "--from", "n70", "--to", "n95", "--max-time", "30",
+         "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0 and (out / "metrics.json").is_file()
+    assert main(["simulate", "--map", str(grid), "--out", str(out) + "2"]) == 2
+    bad = ["experiment", "navigation", "--routes", "n70", "--out", str(out) + "3"]
+    assert main(bad) == 2

@@ -487,7 +487,28 @@ def route(
     required=True,
     help="Folder for the outputs.",
 )
-def simulate(route_name: str, seed: int, population: str, max_time_s: float, out: Path) -> None:
+@click.option(
+    "--map",
+    "map_spec",
+    default=None,
+    metavar="MAP",
+    help="Walk on this map (as `pingnav route` reads maps) from --from to --to; a map "
+    "without beacons gets them on its corridor walls every 10 m.",
+)
+@click.option(
+    "--from", "start", default=None, help="Route start (with --map, or instead of --route)."
+)
+@click.option("--to", "goal", default=None, help="Route goal.")
+def simulate(
+    route_name: str,
+    seed: int,
+    population: str,
+    max_time_s: float,
+    out: Path,
+    map_spec: str | None,
+    start: str | None,
+    goal: str | None,
+) -> None:
     """One guided walk: a simulated blind walker on a route under NavCog's rules, with
     the phone's sensors and the particle-filter localizer in the loop.
 
@@ -499,12 +520,21 @@ def simulate(route_name: str, seed: int, population: str, max_time_s: float, out
     from pingnav.experiments.simulate import SimulateConfig, run_simulate
     from pingnav.simulation import WalkConfig
 
+    ends = _route_ends(start, goal, None)
     cfg = SimulateConfig(
-        route=route_name, seed=seed, population=population, walk=WalkConfig(max_time_s=max_time_s)
+        route=route_name,
+        seed=seed,
+        population=population,
+        walk=WalkConfig(max_time_s=max_time_s),
+        map=map_spec,
+        ends=ends[0] if ends else None,
     )
+    if map_spec is not None and not ends:
+        raise click.BadParameter("a --map needs --from and --to", param_hint="--map")
     m = run_simulate(cfg, out)
+    where = f"{ends[0][0]} -> {ends[0][1]}" if ends else route_name
     click.echo(
-        f"{route_name}, seed {seed}: {m['duration_s']:.1f} s, walked {m['path_length_m']:.1f} m, "
+        f"{where}, seed {seed}: {m['duration_s']:.1f} s, walked {m['path_length_m']:.1f} m, "
         f"arrived {m['arrived']}, localization error {m['localization_error_mean_m']:.2f} m, "
         f"{m['n_instructions']} instructions; outputs in {shown(out)}"
     )

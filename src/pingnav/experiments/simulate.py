@@ -40,6 +40,11 @@ class SimulateConfig:
     """Where the walker's profile is drawn from: ``study`` or ``wide``."""
     walk: WalkConfig = field(default_factory=WalkConfig)
     """How the walk is simulated."""
+    map: str | None = None
+    """The building, as ``pingnav route`` reads maps (None: the embedded building); a map
+    without beacons gets them by :func:`pingnav.building.default.corridor_beacons`."""
+    ends: tuple[str, str] | None = None
+    """Route ends (start, goal) on that map, instead of the named ``route``."""
 
     def __post_init__(self) -> None:
         t = self.walk.max_time_s
@@ -108,10 +113,20 @@ def simulate_walk(
 
 def run_simulate(cfg: SimulateConfig, out: Path) -> dict[str, Any]:
     """Run the guided walk of ``cfg`` and write every output into ``out``."""
-    if cfg.route not in ROUTES:
-        raise PingnavError(f"unknown route {cfg.route!r} (known: {', '.join(sorted(ROUTES))})")
-    plan = default_building()
-    route = plan_route(plan, *ROUTES[cfg.route])
+    if cfg.ends is not None or cfg.map is not None:
+        from pingnav.building.default import with_beacons
+        from pingnav.building.io import load_map
+
+        if cfg.ends is None:
+            raise PingnavError("a map of one's own needs route ends (--from, --to)")
+        plan = with_beacons(load_map(cfg.map))
+        route = plan_route(plan, *cfg.ends)
+    else:
+        if cfg.route not in ROUTES:
+            known = ", ".join(sorted(ROUTES))
+            raise PingnavError(f"unknown route {cfg.route!r} (known: {known})")
+        plan = default_building()
+        route = plan_route(plan, *ROUTES[cfg.route])
     log, extra = simulate_walk(plan, route, cfg)
     out.mkdir(parents=True, exist_ok=True)
     traj = pd.DataFrame(
@@ -139,7 +154,8 @@ def run_simulate(cfg: SimulateConfig, out: Path) -> dict[str, Any]:
             for e in log.events
         ],
     )
-    _plot(plan, log, out / "walk.png", title=f"{cfg.route}, seed {cfg.seed}, {log.policy}")
+    name = f"{cfg.ends[0]} -> {cfg.ends[1]}" if cfg.ends else cfg.route
+    _plot(plan, log, out / "walk.png", title=f"{name}, seed {cfg.seed}, {log.policy}")
     metrics = dict(log.metrics)
     write_json_atomic(out / "metrics.json", metrics)
     write_json_atomic(out / "config.json", {**plain(cfg), **extra})
