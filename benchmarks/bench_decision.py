@@ -1,0 +1,137 @@
+"""PING decisions of many walkers at once: milliseconds per walker-decision, batched
+against one walker after the other, on one core.
+
+Set-up: the experts of a simulated cohort (``--users`` users, ``--updates`` SGD updates
+each: their quality does not matter for speed, their size does: 8 experts + the new-user
+model, 1 x 50 LSTMs, obstacle features, input 54) and ``--walkers`` PING agents
+(``MPCConfig()`` defaults: 128 candidates x 40 steps) guiding wide-population walkers
+(seed ``--seed``, the embedded building's routes in turn). The walks run in lockstep
+through NavCog's first 30 s and ``--lead`` s more; then a copy of every walk is taken
+and both sets walk ``--ticks`` ticks (0.1 s each): the originals in lockstep with their
+model calls served together (:func:`pingnav.planning.batch.execute`), the copies in
+lockstep too but every model call served on its own (what each agent deciding alone
+computes). The copies decide from the very same states.
+
+Reported per mode: the seconds spent deciding on ticks where some agent planned, the
+decisions made (agents that rolled out candidates), ms per walker-decision (the target
+of the engine issue: at most 10 ms batched), also in process CPU time (the figure to
+trust on a shared machine: it leaves out the time other processes had the core), the
+serving rounds, and the model rows stepped per decision (distinct candidate prefixes
+over the horizon, against 128 x 40).
+``--profile`` prints where the batched decisions' time goes (cProfile; not in the
+figures). One PyTorch / BLAS thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import time
+from pathlib import Path
+from typing import Any
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[var] = "1"
+
+from _common import write_result  # noqa: E402
+
+TARGET_MS = 10.0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap.add_argument("--seed", type=int, default=1000, help="root seed of the walkers")
+    ap.add_argument("--walkers", type=int, default=100, help="PING walkers deciding together")
+    ap.add_argument("--users", type=int, default=9, help="cohort users (experts)")
+    ap.add_argument("--updates", type=int, default=50, help="SGD updates per expert")
+    ap.add_argument("--lead", type=float, default=4.0, help="seconds walked past the 30 s")
+    ap.add_argument("--ticks", type=int, default=60, help="ticks timed (0.1 s each)")
+    ap.add_argument("--profile", action="store_true", help="cProfile the batched ticks")
+    args = ap.parse_args()
+
+    import numpy as np
+
+    from pingnav.engine.batch import run_lockstep
+    from pingnav.experiments.navigation import (
+        NavigationConfig,
+        new_walk,
+        train_models,
+        trial_route,
+    )
+    from pingnav.experiments.runner import LocalRunner, limit_threads
+    from pingnav.planning.batch import execute
+
+    limit_threads(1)
+    cfg = NavigationConfig(
+        trials=args.walkers,
+        seed=args.seed,
+        policies=("ping",),
+        cohort_users=args.users,
+        model_updates=args.updates,
+        workers=1,
+    )
+    t0 = time.perf_counter()
+    models = train_models(cfg, runner=LocalRunner(1))
+    t_models = time.perf_counter() - t0
+    built = [new_walk(i, "ping", cfg, models, trial_route(cfg, i)) for i in range(args.walkers)]
+    walks = [w for w, _ in built]
+    lead_ticks = round((30.0 + args.lead) / 0.1)
+    run_lockstep(walks, execute, max_ticks=lead_ticks)
+    copies = [w.copy() for w in walks]
+
+    def agents(ws: list[Any]) -> list[Any]:
+        return [w.policy for w in ws]
+
+    result: dict[str, Any] = {
+        "config": {k: v for k, v in vars(args).items() if k != "out"},
+        "torch_threads": 1,
+        "models_s": round(t_models, 1),
+        "target_ms_per_walker_decision": TARGET_MS,
+    }
+
+    def alone(reqs: list[Any]) -> list[Any]:  # every request served on its own
+        return [execute([r])[0] for r in reqs]
+
+    for mode, ws, ex in (("batched", walks, execute), ("alone", copies, alone)):
+        before = [len(a.decisions) for a in agents(ws)]
+        timer: dict[str, float] = {}
+        prof = cProfile.Profile() if args.profile and mode == "batched" else None
+        if prof is not None:
+            prof.enable()
+        run_lockstep(ws, ex, timer=timer, max_ticks=args.ticks)
+        if prof is not None:
+            prof.disable()
+        made = [a.decisions[b:] for a, b in zip(agents(ws), before, strict=True)]
+        n_dec = sum(len(d) for d in made)
+        rows = [d["rows"] for ds in made for d in ds]
+        entry = {
+            "planning_s": round(timer["planning_s"], 3),
+            "decisions": n_dec,
+            "ms_per_walker_decision": round(1000 * timer["planning_s"] / max(n_dec, 1), 2),
+            "cpu_ms_per_walker_decision": round(1000 * timer["planning_cpu_s"] / max(n_dec, 1), 2),
+            "rounds": int(timer["rounds"]),
+            "rows_per_decision": round(float(np.mean(rows)), 1) if rows else None,
+            "rows_full": 128 * 40,
+            "walk_s": round(timer["walk_s"], 3),
+        }
+        result[mode] = entry
+        print(mode, entry, flush=True)
+        if prof is not None:
+            pstats.Stats(prof).sort_stats("tottime").print_stats(25)
+    same = all(
+        [d["action"] for d in a.decisions] == [d["action"] for d in b.decisions]
+        for a, b in zip(agents(walks), agents(copies), strict=True)
+    )
+    result["same_actions_batched_and_alone"] = same
+    b, a = result["batched"], result["alone"]
+    result["speedup"] = round(
+        a["ms_per_walker_decision"] / max(b["ms_per_walker_decision"], 1e-9), 2
+    )
+    write_result(args.out, "bench_decision", result)
+
+
+if __name__ == "__main__":
+    main()
