@@ -45,6 +45,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_dynamics.py --out benchmarks/out
 	$(BIN)/python benchmarks/bench_personalization.py --out benchmarks/out
 	$(BIN)/python benchmarks/bench_mpc.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_decision.py --out benchmarks/out
+	$(BIN)/python benchmarks/bench_navigation.py --out benchmarks/out
 
 clean:
 	rm -rf $(VENV) out benchmarks/out .pytest_cache .mypy_cache .ruff_cache

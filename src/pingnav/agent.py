@@ -321,6 +321,7 @@ class PINGAgent:
                 "action": d.action,
                 "return": d.best_return,
                 "rows": d.rows,
+                "predicted": d.predicted_pose,
                 "total": time.perf_counter() - t0,
             }
         )

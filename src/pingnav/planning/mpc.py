@@ -107,6 +107,9 @@ class Decision:
     returns: np.ndarray
     seconds: dict[str, float] = field(default_factory=dict)
     """Wall time of its parts [s] (meaningful when it decided alone)."""
+    predicted_pose: np.ndarray | None = None
+    """``(L+1) x 3``: the model's prediction of the walker (x, y, heading) under the
+    chosen sequence, from the pose it decided at."""
     rows: int = 0
     """Model rows stepped for its rollouts (distinct candidate prefixes, summed over the
     horizon; at most ``C x L``)."""
@@ -300,4 +303,5 @@ class MPCPlanner:
                 "total": t3 - t0,
             },
             rows=tree.rows,
+            predicted_pose=tree.pose[best].copy(),
         )
