@@ -394,7 +394,7 @@ def test_ctrl_c_exits_130_and_leaves_nothing(
     import time
 
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
-    cmd = [sys.executable, "-m", "pingnav.cli", *args, "--out", "out"]
+    cmd = [sys.executable, "-m", "pingnav", *args, "--out", "out"]
     for offset in offsets_s:
         proc = subprocess.Popen(
             cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True

@@ -97,7 +97,7 @@ def test_ctrl_c_leaves_nothing_half_written(tmp_path: Path) -> None:
     out, cache = tmp_path / "out", tmp_path / "cache"
     env = {**os.environ, "PINGNAV_CACHE": str(cache)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pingnav.cli", "demo", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "pingnav", "demo", "--quick", "--out", str(out)],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -107,7 +107,7 @@ def test_make_runner_errors_name_the_option() -> None:
 def _run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "RAY_ADDRESS": ""}
     return subprocess.run(
-        [sys.executable, "-m", "pingnav.cli", *args],
+        [sys.executable, "-m", "pingnav", *args],
         capture_output=True,
         text=True,
         env=env,
