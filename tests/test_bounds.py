@@ -1,0 +1,118 @@
+"""The bounds of issue 14: attribution of large deviations, the timing grid, mpc_oracle."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pingnav.engine.walk import WalkLog
+from pingnav.experiments.attribution import attribute, count_contexts, deviation_runs
+from pingnav.experiments.navigation import NavigationConfig, new_walk, walk_routes
+from pingnav.mdp.actions import TURN_TYPES
+from pingnav.planning.navcog import NavCogConfig
+from pingnav.planning.oracle import OracleConfig, OraclePlanner, timing_configs
+from pingnav.walkers.profile import WalkerProfile
+
+CFG = NavigationConfig(trials=1, policies=("navcog", "mpc_oracle"), seed=1000, workers=1)
+
+
+def _corner_route() -> tuple[object, object]:
+    """Route1 of the embedded building and its first right-angle turn far from lifts."""
+    _, routes = walk_routes(CFG)
+    route = routes["route1"]
+    fl = route.point_floors
+    lifts = [route.points[k] for k in np.nonzero(fl[1:] != fl[:-1])[0].tolist()]
+    for tr in route.turns:
+        far = all(math.hypot(tr.x - p[0], tr.y - p[1]) > 12 for p in lifts)
+        if abs(tr.angle_deg) >= 80 and far and tr.at_m > 10:
+            return route, tr
+    raise AssertionError("route1 has no right-angle turn away from floor changes")
+
+
+def _log(route: object, poses: list[tuple[float, float, float, int]]) -> WalkLog:
+    arr = np.array(poses, dtype=float)
+    t = np.arange(len(arr)) * 0.1
+    return WalkLog(t, arr, arr.copy(), [], True, route, "scripted")  # type: ignore[arg-type]
+
+
+def test_deviation_runs_counts_runs_of_at_least_the_duration() -> None:
+    off = np.array([0, 1, 1, 0, 1, 0, 1, 1, 1], dtype=bool)
+    assert deviation_runs(off, 0.5, 1.0) == [(1, 3), (6, 9)]
+
+
+def test_a_scripted_overshoot_is_one_late_turn() -> None:
+    route, tr = _corner_route()
+    poses = []
+    s0 = tr.at_m - 10.0
+    for s in np.arange(s0, tr.at_m, 0.1):  # up to the corner, on the route
+        x, y, f, h = route.pose_at(float(s))  # type: ignore[attr-defined]
+        poses.append((x, y, h, f))
+    h_in = route.heading_at(tr.at_m - 1.0)  # type: ignore[attr-defined]
+    for sign, heading in ((1, h_in), (-1, h_in + math.pi)):  # 5 m past the corner and back
+        for d in np.arange(0.1, 5.0, 0.1):
+            a = d if sign > 0 else 5.0 - d
+            poses.append((tr.x + a * math.cos(h_in), tr.y + a * math.sin(h_in), heading, tr.floor))
+    for s in np.arange(tr.at_m, tr.at_m + 10.0, 0.1):  # then on along the next leg
+        x, y, f, h = route.pose_at(float(s))  # type: ignore[attr-defined]
+        poses.append((x, y, h, f))
+    devs = attribute(_log(route, poses))
+    assert [d["context"] for d in devs] == ["late_turn"]
+    assert devs[0]["max_distance_m"] == pytest.approx(4.9, abs=0.3)
+    assert devs[0]["duration_s"] >= 5.0
+    assert count_contexts(devs)["late_turn"] == 1
+
+
+def test_an_early_cut_of_the_corner_is_an_early_turn() -> None:
+    route, tr = _corner_route()
+    h_out = route.heading_at(tr.at_m + 1.0)  # type: ignore[attr-defined]
+    poses = []
+    for s in np.arange(tr.at_m - 15.0, tr.at_m - 5.0, 0.1):
+        x, y, f, h = route.pose_at(float(s))  # type: ignore[attr-defined]
+        poses.append((x, y, h, f))
+    x0, y0 = poses[-1][0], poses[-1][1]
+    for d in np.arange(0.1, 5.0, 0.1):  # turned 5 m early, walking the next leg's way
+        poses.append((x0 + d * math.cos(h_out), y0 + d * math.sin(h_out), h_out, tr.floor))
+    assert [d["context"] for d in attribute(_log(route, poses))] == ["early_turn"]
+
+
+def test_the_timing_grid_holds_the_default_rules() -> None:
+    grid = timing_configs()
+    assert len(grid) == len(set(grid)) == 8
+    assert NavCogConfig() in grid
+
+
+def _first_turn_onset(walk: object, limit_s: float = 120.0) -> float:
+    while walk.t_s < limit_s and walk.step():  # type: ignore[attr-defined]
+        turns = [e for e in walk.events if e.instruction.type in TURN_TYPES]  # type: ignore[attr-defined]
+        if turns:
+            return float(turns[0].onset_s)
+    raise AssertionError("no turn instruction")
+
+
+def test_mpc_oracle_turns_a_slow_reactor_earlier_and_never_draws_the_walks_noise() -> None:
+    slow = WalkerProfile(reaction_mean_s=4.0, reaction_sd_s=0.0, anticipation=0.0, pause_prob=0.0)
+    nav, _ = new_walk(0, "navcog", CFG, {}, "route1", profile=slow)
+    t_rules = _first_turn_onset(nav)
+    orc, planner = new_walk(0, "mpc_oracle", CFG, {}, "route1", profile=slow)
+    assert isinstance(planner, OraclePlanner)
+    # a decision's rollouts leave the real walk's random streams where they were
+    parts = (orc.walker, orc.sensors, orc.localizer)
+    for _ in range(30):
+        orc.step()
+    before = [p.rng.bit_generator.state for p in parts]
+    obs = orc.begin()
+    planner._t_next = 0.0  # a decision now
+    n0 = planner.rollouts
+    planner.act(obs)
+    assert planner.rollouts > n0
+    assert [p.rng.bit_generator.state for p in parts] == before
+    orc.advance([])
+    t_oracle = _first_turn_onset(orc)
+    assert t_oracle < t_rules - 0.5, (t_oracle, t_rules, planner.decisions[-5:])
+
+
+def test_oracle_config_rejects_no_replicates() -> None:
+    with pytest.raises(ValueError):
+        OracleConfig(replicates=0)
