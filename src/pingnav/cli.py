@@ -810,7 +810,8 @@ def experiment_adaptation(
 @click.option(
     "--policies",
     default=None,
-    help="Comma-separated policies (default: navcog,mpc_agnostic,ping).",
+    help="Comma-separated policies (default: navcog,mpc_agnostic,ping; also "
+    "navcog_tuned, oracle_timing, mpc_oracle).",
 )
 @click.option("--seed", type=SEED, default=0, show_default=True, help="Root seed of the trials.")
 @click.option(
@@ -1060,7 +1061,8 @@ def sweep_prediction(
 @click.option(
     "--policies",
     default=None,
-    help="Comma-separated policies (default: navcog,mpc_agnostic,ping).",
+    help="Comma-separated policies (default: navcog,mpc_agnostic,ping; also "
+    "navcog_tuned, oracle_timing, mpc_oracle).",
 )
 @click.option(
     "--model-updates",

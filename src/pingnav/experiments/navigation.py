@@ -9,7 +9,16 @@ sensor and localizer seeds:
 - ``mpc_agnostic``: the PING agent's MPC over a person-agnostic LSTM on the reparameterized
   state (2 x 100), trained on the whole cohort, never updated;
 - ``ping``: the PING agent with weighted experts (one person-specific expert per cohort
-  user, clustered to ``max_experts``), adapted online every 30 s.
+  user, clustered to ``max_experts``), adapted online every 30 s;
+
+and, when asked for, the baselines and bounds of issue 14 (docs/planning.md):
+
+- ``navcog_tuned``: NavCog's rules with one timing configuration for everyone
+  (:data:`TUNED_NAVCOG`, chosen on validation walkers from
+  :data:`pingnav.planning.oracle.TIMING_GRID`);
+- ``oracle_timing``: per walker, the grid's configuration best on another noise replicate
+  of the same walker (:func:`oracle_timing_config`; 8 extra walks per walker);
+- ``mpc_oracle``: MPC over copies of the true walk (:mod:`pingnav.planning.oracle`).
 
 The models learn from the cohort's *estimated* poses, which are what the app logs and what
 the agent sees.
@@ -24,7 +33,11 @@ the 1.5 m band), ``arrived``, ``arrival_time_s`` (when arrived), ``n_instruction
 ``n_instructions_mean`` (means over trials; arrival time over arrived trials);
 ``comparisons[f"{a}_vs_{b}"][metric]`` = paired difference a - b: ``mean``, ``ci95``
 (t interval), ``p`` (Wilcoxon signed-rank), ``n``; ``trials`` (per trial and policy);
-``decision_ms`` (median MPC decision time per policy); ``config``; ``seconds`` (wall
+``decision_ms`` (median MPC decision time per policy); ``deviations`` (every large
+deviation of every trial: ``trial``, ``policy``, ``start_s``, ``duration_s``,
+``max_distance_m``, ``x``, ``y``, ``floor``, ``localization_error_m``, ``context``;
+:mod:`pingnav.experiments.attribution`) and ``by_context[policy][context]`` (their
+counts); ``config``; ``seconds`` (wall
 time in all), ``seconds_models`` (cohort and model training) and ``seconds_trials``.
 Also ``report.md``, ``navigation.png`` (the paper's navigation-success figure: the
 metrics per policy with 95% intervals) and ``example_trials.png`` (trajectories on the
@@ -47,8 +60,16 @@ from pingnav.errors import PingnavError
 from pingnav.experiments.runner import FoldRunner, LocalRunner
 from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 from pingnav.planning.mpc import MPCConfig
+from pingnav.planning.navcog import NavCogConfig
+from pingnav.planning.oracle import OracleConfig, timing_configs
 
 POLICIES = ("navcog", "mpc_agnostic", "ping")
+"""The evaluation's policies by default."""
+BOUND_POLICIES = ("navcog_tuned", "oracle_timing", "mpc_oracle")
+"""Baselines and bounds of issue 14, run when asked for (``--policies``)."""
+KNOWN_POLICIES = POLICIES + BOUND_POLICIES
+MODEL_POLICIES = frozenset({"mpc_agnostic", "ping"})
+"""The policies that need the learned models."""
 ROUTE_NAMES = ("route1", "route2", "route3")
 
 
@@ -86,15 +107,17 @@ class NavigationConfig:
     routes: tuple[tuple[str, str], ...] = ()
     """Route ends ``(start, goal)``, walked in turn by the walkers (empty: the embedded
     building's route1, route2, route3)."""
+    oracle: OracleConfig = field(default_factory=OracleConfig)
+    """The planner of ``mpc_oracle`` (its candidates, replicates and horizon)."""
     batch: bool = True
     """Step each process's walks in lockstep, their planners deciding together
     (:mod:`pingnav.engine.batch`); False: one walk after the other (the reference)."""
 
     def __post_init__(self) -> None:
-        bad = [p for p in self.policies if p not in POLICIES]
+        bad = [p for p in self.policies if p not in KNOWN_POLICIES]
         if bad or not self.policies:
             raise NavigationError(
-                f"unknown policies {', '.join(bad) or '(none)'}; known: {', '.join(POLICIES)}"
+                f"unknown policies {', '.join(bad) or '(none)'}; known: {', '.join(KNOWN_POLICIES)}"
             )
         if self.trials < 1:
             raise NavigationError("trials must be at least 1")
@@ -156,11 +179,16 @@ def new_walk(
     route_name: str,
     *,
     profile: Any = None,
+    replicate: int = 0,
+    navcog: Any = None,
 ) -> tuple[Any, Any]:
     """Walker ``index`` of the population (its seeds from ``cfg.seed`` and ``index``, the
     same for every policy) on ``route_name``, guided by ``policy``, ready to walk: the
     :class:`~pingnav.engine.walk.GuidedWalk` and the policy object. ``profile``
-    overrides the sampled walker profile."""
+    overrides the sampled walker profile; ``replicate`` > 0 walks the same profile with
+    other noise (walker, sensor, localizer seeds from ``[cfg.seed, index, replicate]``);
+    ``navcog`` (a :class:`~pingnav.planning.navcog.NavCogConfig`) replaces the rules'
+    configuration of the ``navcog`` policy."""
     from pingnav.agent import AgentConfig, PINGAgent
     from pingnav.engine.walk import GuidedWalk, WalkConfig
     from pingnav.mdp.state import Pose
@@ -171,7 +199,10 @@ def new_walk(
 
     plan, routes = walk_routes(cfg)
     route = routes[route_name]
-    _, s_walker, s_sensors, s_loc, s_agent = trial_seeds(cfg.seed, index).spawn(5)
+    root = trial_seeds(cfg.seed, index)
+    if replicate:  # the same walker (profile), other walker, sensor and localizer noise
+        root = np.random.SeedSequence([cfg.seed, index, replicate])
+    _, s_walker, s_sensors, s_loc, s_agent = root.spawn(5)
     if profile is None:
         profile = trial_profile(cfg, index)
     x, y, floor, heading = route.pose_at(0.0)
@@ -182,7 +213,15 @@ def new_walk(
     loc = Localizer(plan, sc, np.random.default_rng(s_loc), start=start)
     agent: Any
     if policy == "navcog":
-        agent = NavCogPolicy()
+        agent = NavCogPolicy() if navcog is None else NavCogPolicy(navcog)
+    elif policy == "navcog_tuned":
+        agent = NavCogPolicy(TUNED_NAVCOG)
+    elif policy == "oracle_timing":
+        agent = NavCogPolicy(oracle_timing_config(index, cfg, route_name, profile))
+    elif policy == "mpc_oracle":
+        from pingnav.planning.oracle import OraclePlanner
+
+        agent = OraclePlanner(cfg.oracle, s_agent.spawn(1)[0])
     elif policy == "mpc_agnostic":
         agent = PINGAgent(
             models["agnostic"],
@@ -198,7 +237,49 @@ def new_walk(
     walk = GuidedWalk(
         plan, route, walker, sensors, loc, agent, WalkConfig(max_time_s=cfg.max_time_s)
     )
+    if policy == "mpc_oracle":
+        agent.attach(walk)
     return walk, agent
+
+
+TUNED_NAVCOG = NavCogConfig(turn_lead_s=1.0, approaching_distance_m=6.0)
+"""``navcog_tuned``: the configuration of :data:`pingnav.planning.oracle.TIMING_GRID`
+chosen on validation walkers (``scripts/select_navcog_timing.py``; docs/planning.md)."""
+
+ORACLE_REPLICATE = 1
+"""``oracle_timing`` picks each walker's configuration on this noise replicate of it."""
+
+
+def timing_score(log: Any, plan: Any) -> tuple[float, float]:
+    """How a configuration did on a walk, lower is better: (large deviations, -reward)."""
+    m = trial_metrics(log, plan)
+    return (float(m["large_deviations"]), -float(m["reward"]))
+
+
+def oracle_timing_config(
+    index: int, cfg: NavigationConfig, route_name: str, profile: Any = None
+) -> NavCogConfig:
+    """``oracle_timing``: the configuration of the timing grid best for walker ``index``
+    on its noise replicate :data:`ORACLE_REPLICATE` (never the run it is scored on):
+    one walk per grid configuration (8 walks)."""
+    plan = walk_routes(cfg)[0]
+    best: tuple[tuple[float, float], NavCogConfig] | None = None
+    for nc in timing_configs():
+        walk, _ = new_walk(
+            index,
+            "navcog",
+            cfg,
+            {},
+            route_name,
+            profile=profile,
+            replicate=ORACLE_REPLICATE,
+            navcog=nc,
+        )
+        score = timing_score(walk.run(), plan)
+        if best is None or score < best[0]:
+            best = (score, nc)
+    assert best is not None
+    return best[1]
 
 
 def guided_walk(*args: Any, **kw: Any) -> tuple[Any, Any]:
@@ -212,7 +293,10 @@ def _trial_row(
     cfg: NavigationConfig, index: int, policy: str, log: Any, agent: Any, wall_s: float
 ) -> dict[str, Any]:
     """The result row of one trial (its metrics, decisions, updates, compact log)."""
+    from pingnav.experiments.attribution import attribute
+
     m = trial_metrics(log, walk_routes(cfg)[0])
+    devs = [{"trial": index, "policy": policy, **d} for d in attribute(log)]
     dec = [d["total"] for d in getattr(agent, "decisions", [])]
     ups = getattr(agent, "updates", [])
     return {
@@ -225,6 +309,7 @@ def _trial_row(
         "n_updates": len(ups),
         "rejected_updates": sum(not u["accepted"] for u in ups),
         "wall_s": round(wall_s, 2),
+        "_deviations": devs,
         "_log": _compact_log(log),
     }
 
@@ -278,6 +363,7 @@ def fresh_experts(models: dict[str, Any]) -> Any:
 
 def trial_metrics(log: Any, plan: Any) -> dict[str, Any]:
     """The documented per-trial metrics of a :class:`~pingnav.simulation.WalkLog`."""
+    from pingnav.experiments.attribution import deviation_runs
     from pingnav.mdp.reward import RouteReward
     from pingnav.simulation import route_deviation
 
@@ -290,14 +376,7 @@ def trial_metrics(log: Any, plan: Any) -> dict[str, Any]:
         total += r
     dev = route_deviation(log.route, true)
     off = dev > 1.5
-    runs, n = 0, 0
-    for o in [*off.tolist(), False]:
-        if o:
-            n += 1
-        else:
-            if n * 0.5 >= 1.0:
-                runs += 1
-            n = 0
+    runs = len(deviation_runs(off, 0.5, 1.0))
     return {
         "reward": float(total),
         "on_path_fraction": float(np.mean(~off)),
@@ -367,7 +446,7 @@ def train_models(
     from pingnav.personalization.schemes import SchemeConfig, cluster_users, make_scheme
 
     out: dict[str, Any] = {}
-    needs = set(cfg.policies) - {"navcog"}
+    needs = set(cfg.policies) & MODEL_POLICIES
     if not needs:
         return out
     if progress:
@@ -494,7 +573,7 @@ def _metrics(results: Sequence[dict[str, Any]], cfg: NavigationConfig) -> dict[s
         (a, b)
         for a in cfg.policies
         for b in cfg.policies
-        if a != b and POLICIES.index(a) > POLICIES.index(b)
+        if a != b and KNOWN_POLICIES.index(a) > KNOWN_POLICIES.index(b)
     ]
     for a, b in pairs:
         comp = {}
@@ -520,7 +599,15 @@ def _metrics(results: Sequence[dict[str, Any]], cfg: NavigationConfig) -> dict[s
         pg = out["policies"]["ping"]["large_deviations_mean"]
         out["large_deviation_change_ping_vs_navcog"] = None if nv == 0 else (pg - nv) / nv
         out["paper_large_deviation_change"] = -0.49
-    out["trials"] = [{k: v for k, v in r.items() if k != "_log"} for r in results]
+    from pingnav.experiments.attribution import count_contexts
+
+    out["deviations"] = [d for p in by for r in by[p] for d in r.get("_deviations", [])]
+    out["by_context"] = {
+        p: count_contexts([d for r in rs for d in r.get("_deviations", [])]) for p, rs in by.items()
+    }
+    out["trials"] = [
+        {k: v for k, v in r.items() if k not in ("_log", "_deviations")} for r in results
+    ]
     return out
 
 
@@ -569,6 +656,19 @@ def _report(m: dict[str, Any]) -> str:
             f"Large deviations, PING vs NavCog: {'-' if ch is None else f'{100 * ch:+.0f}%'} "
             "(paper: -49%).",
         ]
+    if m.get("by_context"):
+        from pingnav.experiments.attribution import CONTEXTS
+
+        lines += [
+            "",
+            "Large deviations by context (:mod:`pingnav.experiments.attribution`):",
+            "",
+            "| policy | " + " | ".join(CONTEXTS) + " | all |",
+            "|---|" + "---|" * (len(CONTEXTS) + 1),
+        ]
+        for p, counts in m["by_context"].items():
+            cells = " | ".join(str(counts[c]) for c in CONTEXTS)
+            lines.append(f"| {p} | {cells} | {sum(counts.values())} |")
     lines += ["", f"Took {m.get('seconds', 0)} s.", ""]
     return "\n".join(lines)
 
