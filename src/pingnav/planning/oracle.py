@@ -26,6 +26,7 @@ replicates`` copies ``horizon_s`` ahead (about 0.06 s of CPU per 15 s copy).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -148,7 +149,8 @@ class OraclePlanner:
     """``mpc_oracle``: MPC with copies of the real walk as its model (module docstring).
 
     ``seed`` roots the rollouts' noise streams (one child per decision and replicate).
-    ``decisions`` lists each decision's time, choice and candidate returns.
+    ``decisions`` lists each decision's time, choice, candidate returns and ``total``
+    (its wall time [s]); ``rollouts`` counts the copies walked.
     """
 
     name = "mpc_oracle"
@@ -213,6 +215,7 @@ class OraclePlanner:
     # ------------------------------------------------------------------ planning
     def _decide(self, obs: Observation) -> str | Instruction:
         c = self.config
+        t0 = time.perf_counter()
         seeds = self._seed.spawn(c.replicates)
         base, said = self._score("default", obs, seeds, collect=True)
         now = any(t <= obs.t_s + 1e-9 for t, _ in said)
@@ -238,6 +241,7 @@ class OraclePlanner:
                 "default": round(base, 2),
                 "candidates": [(_label(cd), round(s, 2)) for s, cd in rows],
                 "choice": _label(best),
+                "total": time.perf_counter() - t0,
             }
         )
         return best
