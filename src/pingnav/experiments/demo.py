@@ -128,10 +128,15 @@ def pretrained_experts(
     folder, experts_reused = cached_dir(
         "experts", {"cohort": cfg.cohort, "scheme": sc_cfg}, build, fresh=fresh
     )
-    names = json.loads((folder / "experts.json").read_text(encoding="utf-8"))["names"]
-    experts = [load_model(folder / f"expert_{i}.npz", spec) for i in range(len(names))]
-    with np.load(folder / "units.npz") as u:
-        units_t = tuple(u[k] for k in UNITS)
+    try:
+        names = json.loads((folder / "experts.json").read_text(encoding="utf-8"))["names"]
+        experts = [load_model(folder / f"expert_{i}.npz", spec) for i in range(len(names))]
+        with np.load(folder / "units.npz") as u:
+            units_t = tuple(u[k] for k in UNITS)
+    except (OSError, ValueError, KeyError, PingnavError) as e:
+        raise DemoError(
+            f"the cached experts in {folder} cannot be loaded ({e}); run again with --fresh"
+        ) from None
     models = {"spec": spec, "experts": experts, "expert_names": names, "units": units_t}
     return models, {"cohort": cohort_reused, "experts": experts_reused}
 
