@@ -141,7 +141,7 @@ def test_no_window_long_enough_is_one_clear_error(
     [
         (["--models", "lstm_reparam,nope"], "unknown model(s) nope"),
         (["--protocol", "standard"], "the standard protocol is for 'ethucy'"),
-        (["--updates", "0"], "must be at least 1"),
+        (["--updates", "0"], "--updates': 0 is not in the range 1<=x"),
     ],
 )
 def test_bad_options(
