@@ -100,6 +100,13 @@ def test_quick_adaptation_end_to_end(small_cohort: Path, tmp_path: Path) -> None
     assert set(m["tests"]) == set(SCHEME_NAMES) - {"experts"}
     row = m["tests"]["scratch"]["turns"][1]
     assert {"minutes", "mean_diff_m", "p", "n"} <= set(row)
+    # paired by user, with a 95% interval, and every user's own curve in report.md
+    row_u = m["tests_users"]["finetune"]["all"][1]
+    lo, hi = row_u["ci95_m"]
+    assert lo <= row_u["mean_diff_m"] <= hi and row_u["n"] == 3
+    report = (out / "report.md").read_text()
+    assert "Per user: EPE at 10 s" in report
+    assert all(f"| {u} | experts |" in report for u in ("P1", "P2", "P3"))
     for f in ("report.md", "config.json", "adaptation_10s.png", "per_user_10s.png"):
         assert (out / f).stat().st_size > 0
     assert m["split"]["P1"]["test_routes"] == ["route3"]

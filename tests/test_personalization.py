@@ -24,19 +24,24 @@ import torch
 from pingnav.data.schema import Dataset, UserInfo, Walk, instructions_frame, samples_frame
 from pingnav.dynamics.base import DynamicsModel, load_model, save_model
 from pingnav.dynamics.contract import check_model, make_inputs
+from pingnav.dynamics.evaluate import make_windows, window_errors
 from pingnav.dynamics.lstm import LSTMModel
 from pingnav.dynamics.spec import FeatureSpec, ModelError
 from pingnav.dynamics.transitions import Segment, TransitionSet, build_transitions, slice_segment
 from pingnav.experiments.adaptation import stream_batches
 from pingnav.mdp.reparam import wrap
 from pingnav.personalization.schemes import (
+    AGNOSTIC,
     SCHEME_NAMES,
     Batch,
     Experts,
     Scheme,
     SchemeConfig,
+    bayes_linear_update,
+    hold_out,
     make_scheme,
     segment_batch,
+    train_agnostic,
     train_expert,
 )
 
@@ -592,3 +597,162 @@ def test_the_stacked_step_is_the_members_step_after_every_change(
     assert sc._stacked() is None
     y, st = sc.step(seq[:, 0], sc.initial_state(6))
     assert y.shape == (6, 3) and st[4].shape == (6, 1, 20)
+
+
+# ---------------------------------------------------------------------------- 6. the start
+# and the Bayesian combiner (issue 18)
+BAYES = replace(
+    EXPERT,
+    agnostic_member=True,
+    combiner_start="agnostic",
+    combiner_rule="bayes",
+    prior_steps=30.0,
+    holdout_frac=0.2,
+)
+"""The weighted experts with a person-agnostic member to start from, the closed-form
+combiner and the held-back check."""
+
+
+@pytest.fixture(scope="module")
+def agnostic(prior: TransitionSet) -> LSTMModel:
+    """The person-agnostic member: one expert's LSTM on every earlier user."""
+    return train_agnostic(prior, EXPERT)
+
+
+def with_agnostic(
+    name: str,
+    prior: TransitionSet,
+    experts: list[LSTMModel],
+    agnostic: LSTMModel,
+    cfg: SchemeConfig = BAYES,
+) -> Experts:
+    sc = make_scheme(name, NONE, cfg)
+    assert isinstance(sc, Experts)
+    sc.set_units(prior)
+    sc.set_experts([*experts, agnostic], [*USERS, AGNOSTIC])
+    return sc
+
+
+def test_the_start_is_as_good_as_the_best_single_member_on_held_out_walks(
+    prior: TransitionSet, experts: list[LSTMModel], agnostic: LSTMModel
+) -> None:
+    # new walks of the earlier users, none of them seen in training
+    held = [turning(u, RATES[u], 2, 60, seed=40 + i) for i, u in enumerate(USERS)]
+    data = TransitionSet(NONE, [s for d in held for s in d], "true", "synthetic")
+    sc = with_agnostic("experts", prior, experts, agnostic)
+    w = sc.weights()
+    assert w[3] == pytest.approx(1.0 / 3) and np.all(w[[0, 1, 2, 4]] == 0.0)  # all on it
+    windows = make_windows(data, 10, 40, 5)
+
+    def scores(m: DynamicsModel) -> tuple[float, float]:
+        return m.one_step_mse(data), float(window_errors(m, windows).epe_m.mean())
+
+    start = scores(sc)
+    singles = [scores(e) for e in [*experts, agnostic]]
+    assert start[0] <= min(s[0] for s in singles) + 1e-9
+    assert start[1] <= min(s[1] for s in singles) + 1e-6
+    mean_start = with_experts("experts", prior, experts)  # the old start: the experts' mean
+    assert start[1] < scores(mean_start)[1]
+
+
+def test_the_bayesian_update_is_the_ridge_solution_of_all_data_seen() -> None:
+    rng = np.random.default_rng(3)
+    w0 = rng.normal(size=(3, 5))
+    lam = 7.0
+    phis = [rng.normal(size=(20, 5)) for _ in range(3)]
+    ys = [rng.normal(size=(20, 3)) for _ in range(3)]
+    w, p = w0, lam * np.eye(5)
+    for phi, y in zip(phis, ys, strict=True):
+        w, p = bayes_linear_update(w, p, phi, y)
+    phi_all, y_all = np.concatenate(phis), np.concatenate(ys)
+    # a second method: ridge towards w0, all at once, by least squares on augmented rows
+    aug_x = np.concatenate([phi_all, np.sqrt(lam) * np.eye(5)])
+    aug_y = np.concatenate([y_all, np.sqrt(lam) * w0.T])
+    ridge = np.linalg.lstsq(aug_x, aug_y, rcond=None)[0].T
+    assert np.allclose(w, ridge, atol=1e-10)
+    assert np.allclose(p, lam * np.eye(5) + phi_all.T @ phi_all)
+
+
+def _held_back_loss(sc: Scheme, batch: Batch) -> float:
+    tx, ty, tm = sc._batch_tensors(batch)
+    with torch.no_grad():
+        return float(sc._loss(tx, ty, hold_out(tm, sc.config.holdout_frac)[1]))
+
+
+def _mixed_batches() -> list[Batch]:
+    """Batches of a new walker D (between A and C), and batches whose held-back end is
+    another walker (B)."""
+    b = [segment_batch(x) for x in stream(turning("D", 0.15, 4, 61, seed=31))]
+    a = segment_batch(stream(turning("B", RATES["B"], 1, 61, seed=32))[0])
+    mixed = [
+        (np.concatenate([x[:48], xa[48:]]), np.concatenate([y[:48], ya[48:]]))
+        for (x, y), (xa, ya) in zip(b[0], a, strict=False)
+    ]
+    return [b[0], mixed, b[1], mixed, b[2], b[3]]
+
+
+@pytest.mark.parametrize("kind", ["experts_bayes", "experts_diagonal", "experts_sgd", "finetune"])
+def test_an_update_never_raises_the_held_back_loss_it_was_checked_against(
+    kind: str,
+    prior: TransitionSet,
+    experts: list[LSTMModel],
+    agnostic: LSTMModel,
+    pretrained: dict[str, Scheme],
+) -> None:
+    if kind == "finetune":
+        sc: Scheme = make_scheme("finetune", NONE, replace(SMALL, holdout_frac=0.2))
+        sc.set_units(prior)
+        sc.load_arrays(pretrained["finetune"].arrays())
+    else:
+        rule = "sgd" if kind == "experts_sgd" else "bayes"
+        form = "diagonal" if kind == "experts_diagonal" else "full"
+        cfg = replace(BAYES, combiner_rule=rule, combiner_form=form)
+        sc = with_agnostic("experts", prior, experts, agnostic, cfg)
+    accepted = 0
+    for batch in _mixed_batches():
+        before = _held_back_loss(sc, batch)
+        w_before = weights_of(sc)
+        rep = sc.update(batch)
+        after = _held_back_loss(sc, batch)
+        assert after <= before
+        if rep.accepted:
+            accepted += 1
+        else:
+            assert same(weights_of(sc), w_before)  # undone
+    assert accepted >= 1
+    if kind != "experts_diagonal":  # (the diagonal combiner cannot fit D's end worse here)
+        assert any(e["event"] == "held back" for e in sc.events)
+
+
+def test_the_bayesian_rule_is_deterministic_and_survives_save_load(
+    prior: TransitionSet,
+    experts: list[LSTMModel],
+    agnostic: LSTMModel,
+    sway_adapt: list[list[Segment]],
+    sway_test: TransitionSet,
+    tmp_path: Path,
+) -> None:
+    a, b = (with_agnostic("experts", prior, experts, agnostic) for _ in range(2))
+    for batch in sway_adapt[:2]:
+        ra, rb = a.update(segment_batch(batch)), b.update(segment_batch(batch))
+        assert ra.accepted == rb.accepted
+    assert a.precision is not None and b.precision is not None
+    assert same(weights_of(a), weights_of(b)) and np.array_equal(a.precision, b.precision)
+    assert not np.array_equal(a.precision[0], BAYES.prior_steps * np.eye(a.precision.shape[1]))
+    back = load_model(save_model(a, tmp_path / "bayes.npz"), expect_spec=NONE)
+    assert isinstance(back, Experts) and back.precision is not None
+    assert np.array_equal(back.precision, a.precision)
+    nxt = segment_batch(sway_adapt[2])
+    a.update(nxt)
+    back.update(nxt)
+    assert same(weights_of(back), weights_of(a))
+    assert back.one_step_mse(sway_test) == a.one_step_mse(sway_test)
+
+
+def test_bad_rule_settings_are_one_clear_error() -> None:
+    with pytest.raises(ModelError, match="unknown combiner rule 'adam'"):
+        SchemeConfig(combiner_rule="adam")
+    with pytest.raises(ModelError, match="unknown combiner start"):
+        SchemeConfig(combiner_start="best")
+    with pytest.raises(ModelError, match="holdout_frac"):
+        SchemeConfig(holdout_frac=1.0)

@@ -26,7 +26,8 @@ one expert is trained per cluster.
 - ``tests``: Experts against each baseline at every time point, on the longest horizon's
   EPE, paired by test window (Wilcoxon signed-rank, two-sided) for ``all`` and ``turns``:
   ``tests[baseline][subset]`` = list of ``{minutes, mean_diff_m, p, n}`` (``mean_diff_m`` =
-  Experts minus baseline); ``tests_users`` the same paired by user (mean per user);
+  Experts minus baseline; ``ci95_m`` its 95% t-interval); ``tests_users`` the same
+  paired by user (mean per user), also written per user into ``report.md``;
 - ``split``, ``events`` (rejected updates), ``update_ms`` (median per scheme),
   ``dataset``, ``config``, ``seconds``.
 
@@ -39,7 +40,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -55,12 +56,14 @@ from pingnav.errors import PingnavError
 from pingnav.experiments.runner import FoldRunner, LocalRunner
 from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 from pingnav.personalization.schemes import (
+    AGNOSTIC,
     SCHEME_NAMES,
     Experts,
     Scheme,
     SchemeConfig,
     make_scheme,
     segment_batch,
+    train_agnostic,
     train_expert,
     train_experts,
 )
@@ -92,6 +95,9 @@ class AdaptationConfig:
     """Stop adapting after this much data (None: the whole adaptation set)."""
     max_users: int | None = None
     """Only the first users are test users (quick runs); all are still earlier users."""
+    test_users: tuple[str, ...] | None = None
+    """Only these users are test users (None: all, or the first ``max_users``); all are
+    still earlier users."""
     scheme: SchemeConfig = field(default_factory=SchemeConfig)
     """Sizes, pretraining and update rule of the schemes."""
     seed: int = 0
@@ -147,6 +153,20 @@ def split_user(data: TransitionSet, user: str) -> tuple[TransitionSet, Transitio
     a = mine.where(lambda s: s.route_id != last)
     t = mine.where(lambda s: s.route_id == last)
     return a, t, "the last route (in route order) tests, the earlier routes adapt"
+
+
+def validation_view(data: TransitionSet) -> TransitionSet:
+    """``data`` without each user's last route (in route order): run on it, the
+    experiment adapts on a user's first routes and tests on the next-to-last, and no
+    model sees any last route; the data for choosing settings without the test routes.
+    A user left with one route is an earlier user only (no split is possible)."""
+    last = {u: sorted({s.route_id for s in data.of_users([u])})[-1] for u in data.users}
+    return data.where(lambda s: s.route_id != last[s.user_id])
+
+
+def validation_users(data: TransitionSet) -> tuple[str, ...]:
+    """The users of ``data`` that have two routes or more (those that can be test users)."""
+    return tuple(u for u in data.users if len({s.route_id for s in data.of_users([u])}) >= 2)
 
 
 def stream_batches(adapt: TransitionSet, batch_steps: int) -> list[list[Segment]]:
@@ -208,6 +228,13 @@ def _scheme_for(task: AdaptTask, name: str) -> tuple[Scheme, dict[str, Any]]:
         t0 = time.perf_counter()
         if task.experts is None:  # more earlier users than experts: cluster them
             task.experts, task.expert_names = train_experts(task.prior, sc_cfg)
+        elif sc_cfg.agnostic_member and AGNOSTIC not in (task.expert_names or []):
+            # the pool holds person-specific experts only: the fold's own agnostic member
+            agn = train_agnostic(
+                task.prior, replace(sc_cfg, seed=_seed(cfg.seed, task.index, name))
+            )
+            task.experts = [*task.experts, agn]
+            task.expert_names = [*(task.expert_names or []), AGNOSTIC]
         sc.set_units(task.prior)
         sc.set_experts(task.experts, task.expert_names or [])
         return sc, {"seconds": time.perf_counter() - t0, "experts": task.expert_names}
@@ -255,25 +282,42 @@ def run_adapt_fold(task: AdaptTask) -> AdaptResult:
     for name in cfg.schemes:
         sc, info = _scheme_for(task, name)
         res.pretrain[name] = {k: v for k, v in info.items() if k != "experts"}
-        errs: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {k: [] for k in windows}
-
-        def score(sc: Scheme = sc, errs: dict[str, Any] = errs) -> None:
-            for k, w in windows.items():
-                e = window_errors(sc, w, enc)
-                errs[k].append((e.ade_m.astype(np.float32), e.epe_m.astype(np.float32)))
-
-        score()
-        ms: list[float] = []
-        for b in batches:
-            rep = sc.update(segment_batch(b))
-            ms.append(rep.seconds * 1000.0)
-            score()
-            if name == "experts" and isinstance(sc, Experts):
-                res.expert_weights.append(sc.weights().round(4).tolist())
-        res.errors[name] = errs
-        res.update_ms[name] = ms
+        weights = res.expert_weights if name == "experts" else None
+        res.errors[name], res.update_ms[name] = adapt_and_score(sc, batches, windows, enc, weights)
         res.events[name] = sc.events
     return res
+
+
+def adapt_and_score(
+    sc: Scheme,
+    batches: Sequence[Sequence[Segment]],
+    windows: dict[str, Windows],
+    enc: SurroundingsEncoder | None,
+    weights: list[list[float]] | None = None,
+    score_after: Collection[int] | None = None,
+) -> tuple[dict[str, list[tuple[np.ndarray, np.ndarray]]], list[float]]:
+    """Score ``sc`` on every window set (by horizon key), then update it with each batch
+    and score it again: the (ADE, EPE) arrays per horizon and time point, and each
+    update's time [ms]. ``weights``: the experts' member weights are appended after each
+    update. ``score_after``: score only after these numbers of updates (and before any;
+    None: after every update)."""
+    errs: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {k: [] for k in windows}
+
+    def score() -> None:
+        for k, w in windows.items():
+            e = window_errors(sc, w, enc)
+            errs[k].append((e.ade_m.astype(np.float32), e.epe_m.astype(np.float32)))
+
+    score()
+    ms: list[float] = []
+    for i, b in enumerate(batches):
+        rep = sc.update(segment_batch(b))
+        ms.append(rep.seconds * 1000.0)
+        if score_after is None or i + 1 in score_after:
+            score()
+        if weights is not None and isinstance(sc, Experts):
+            weights.append(sc.weights().round(4).tolist())
+    return errs, ms
 
 
 # ---------------------------------------------------------------------------- experiment
@@ -313,6 +357,11 @@ def run_adaptation(
     if len(users) < 2:
         raise AdaptationError(f"leave one user out needs two users or more, not {len(users)}")
     test_users = users[: cfg.max_users] if cfg.max_users else users
+    if cfg.test_users is not None:
+        missing = sorted(set(cfg.test_users) - set(users))
+        if missing:
+            raise AdaptationError(f"test user(s) {', '.join(missing)} not in the data")
+        test_users = [u for u in test_users if u in cfg.test_users]
     splits = {u: split_user(ts, u) for u in test_users}
     for u, (a, t, _) in splits.items():
         if a.n_steps < 2:
@@ -521,8 +570,16 @@ def _clean(v: tuple[float, float]) -> tuple[float | None, float | None]:
 
 
 def _wilcoxon(fn: Any, minutes: float, d: np.ndarray) -> dict[str, Any]:
+    """The paired test of differences ``d``: mean, its 95% t-interval ``ci95_m`` and the
+    Wilcoxon signed-rank p."""
+    from scipy.stats import t as student
+
     row: dict[str, Any] = {"minutes": minutes, "n": len(d)}
     row["mean_diff_m"] = float(d.mean()) if len(d) else None
+    row["ci95_m"] = None
+    if len(d) >= 2:
+        half = float(student.ppf(0.975, len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d)))
+        row["ci95_m"] = [float(d.mean()) - half, float(d.mean()) + half]
     if len(d) < 2 or not np.any(d != 0):
         row["p"] = None
         return row
@@ -614,6 +671,7 @@ def _report(m: dict[str, Any]) -> str:
                     for r in pts
                 )
             )
+    lines += _per_user_lines(m)
     lines += [
         "",
         "Median update time [ms]: "
@@ -622,6 +680,51 @@ def _report(m: dict[str, Any]) -> str:
     n_ev = sum(len(v) for v in m["events"].values())
     lines += [f"Rejected updates: {n_ev}.", "", f"Took {m.get('seconds', 0)} s.", ""]
     return "\n".join(lines)
+
+
+def _per_user_lines(m: dict[str, Any]) -> list[str]:
+    """Each user's EPE at the longest horizon per scheme and time point, and Experts
+    against each baseline paired by user (mean difference, 95% interval, Wilcoxon p)."""
+    k = m.get("tests_horizon_s") or list(m["curves"][next(iter(m["curves"]))])[-1]
+    cols = [c for c in next(iter(m["table"].values()))[k]["all"] if c != "3"]
+    lines = ["", f"**Per user: EPE at {k} s, all events [m]**", ""]
+    lines += ["| user | scheme | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
+    for u, per in m["per_user"].items():
+        for s, hs in per.items():
+            pts = hs[k]["all"]
+            vals = []
+            for c in cols:
+                if c == "end":
+                    vals.append(pts[-1]["epe_m"])
+                    continue
+                i = [j for j, p in enumerate(pts) if p["minutes"] <= float(c) + 1e-9]
+                vals.append(pts[i[-1]]["epe_m"] if i else None)
+            lines.append(f"| {u} | {s} | " + " | ".join(_fmt(v) for v in vals) + " |")
+    if "tests_users" in m:
+        lines += [
+            "",
+            f"**Experts minus each baseline, {k} s EPE, paired by user: mean [95% interval] "
+            "(Wilcoxon p)**",
+            "",
+        ]
+        for subset in ("all", "turns"):
+            for b, per in m["tests_users"].items():
+                pts = [r for r in per[subset] if r["minutes"] <= 3.0 + 1e-9]
+                pts = [*pts, per[subset][-1]] if per[subset][-1] not in pts else pts
+                lines.append(
+                    f"- {subset}, vs {b}: "
+                    + "; ".join(
+                        f"{r['minutes']:g} min {_fmt(r['mean_diff_m'])} "
+                        + (
+                            f"[{_fmt(r['ci95_m'][0])}, {_fmt(r['ci95_m'][1])}]"
+                            if r.get("ci95_m")
+                            else "[-]"
+                        )
+                        + f" (p={_fmt(r['p'], 3)})"
+                        for r in pts
+                    )
+                )
+    return lines
 
 
 def _figure(m: dict[str, Any], k: str, path: Path) -> None:

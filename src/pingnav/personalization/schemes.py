@@ -51,6 +51,13 @@ from pingnav.dynamics.transitions import Segment, TransitionSet, step_inputs
 SCHEME_NAMES = ("scratch", "finetune", "finetune_mh", "experts", "experts_ns")
 """The personalization schemes, by the names used in options and outputs."""
 
+COMBINER_RULES = ("sgd", "bayes")
+"""How an update of the weighted experts changes the combiner (``SchemeConfig``)."""
+COMBINER_STARTS = ("mean", "agnostic")
+"""Where the weighted experts' combiner starts (``SchemeConfig``)."""
+AGNOSTIC = "all earlier users"
+"""The name of the person-agnostic member of the weighted experts."""
+
 Batch = list[tuple[np.ndarray, np.ndarray]]
 """Sequences of one update: (inputs ``T x D``, targets ``T x 3``) each, teacher-forced."""
 
@@ -78,8 +85,53 @@ class SchemeConfig:
     """Gradient norm clip."""
     explode_factor: float = 10.0
     """An update that multiplies the batch loss by more than this is rejected."""
+    holdout_frac: float = 0.0
+    """Share of each batch's steps (its last ones, in walking order) held back from the
+    update to check it: an update that raises the one-step loss on them is undone
+    (0: no check)."""
+    finetune_iters: int | None = None
+    """SGD iterations per update of ``finetune`` and ``finetune_mh`` (None:
+    ``adapt_iters``); tuned on validation walks as carefully as the experts' rule."""
+    finetune_lr: float | None = None
+    """Learning rate of ``finetune`` and ``finetune_mh`` (None: ``adapt_lr``)."""
+    combiner_rule: str = "sgd"
+    """How an update changes the experts' combiner: ``sgd`` (the paper's Alg. 2: SGD on
+    the MSE with the new-user model) or ``bayes`` (the posterior mean of a Bayesian
+    linear regression of the targets on the members' outputs, with a Gaussian prior at
+    the combiner's start: a closed form, the new-user model then learns its own MSE)."""
+    combiner_form: str = "full"
+    """``bayes``: which weights of the combiner an update changes: ``full`` (every output
+    from every member's 3 outputs, and a bias) or ``diagonal`` (each output from the same
+    output of every member, and a bias; the other weights stay at their start) or
+    ``speed`` (as ``diagonal``, for the speed ``rho`` only)."""
+    prior_steps: float = 100.0
+    """``bayes``: the prior precision on the combiner, as a number of steps of evidence
+    (in standardized units): the larger, the longer the start holds."""
+    agnostic_member: bool = False
+    """:func:`train_experts` also trains one person-agnostic member on all earlier users
+    (named :data:`AGNOSTIC`)."""
+    combiner_start: str = "mean"
+    """Where the combiner starts: ``mean`` (of the person-specific experts) or
+    ``agnostic`` (all weight on the person-agnostic member, the mean when there is none)."""
     seed: int = 0
     """Seed of initialization and pretraining."""
+
+    def __post_init__(self) -> None:
+        if self.combiner_rule not in COMBINER_RULES:
+            raise ModelError(
+                f"unknown combiner rule {self.combiner_rule!r}; known: {', '.join(COMBINER_RULES)}"
+            )
+        if self.combiner_start not in COMBINER_STARTS:
+            raise ModelError(
+                f"unknown combiner start {self.combiner_start!r}; known: "
+                f"{', '.join(COMBINER_STARTS)}"
+            )
+        if self.combiner_form not in ("full", "diagonal", "speed"):
+            raise ModelError(
+                f"unknown combiner form {self.combiner_form!r}; known: full, diagonal, speed"
+            )
+        if not (0.0 <= self.holdout_frac < 1.0 and self.prior_steps > 0):
+            raise ModelError("holdout_frac must be in [0, 1) and prior_steps positive")
 
 
 @dataclass
@@ -100,6 +152,25 @@ def segment_batch(segments: Sequence[Segment]) -> Batch:
         for s in segments
         if s.n_steps >= 2
     ]
+
+
+def _masked_mse(pred: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> torch.Tensor:
+    """Mean squared error of ``pred`` against ``ty`` (``C x T x 3``) over mask ``tm``."""
+    return (((pred - ty) ** 2).mean(-1) * tm).sum() / tm.sum().clamp_min(1.0)
+
+
+def hold_out(mask: torch.Tensor, frac: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(fit, held-back) masks ``C x T`` of a batch's step mask: the last ``frac`` of its
+    steps in walking order (row by row) are held back, the rest fit; at least one step
+    of each, or nothing held back when ``frac`` is 0 or the batch is too short."""
+    n = int(mask.sum())
+    k = round(frac * n)
+    if frac <= 0 or n < 2:
+        return mask, torch.zeros_like(mask)
+    k = min(max(k, 1), n - 1)
+    order = torch.cumsum(mask.flatten(), 0).view_as(mask)  # 1..n over the valid steps
+    hold = (order > n - k) & (mask > 0)
+    return mask * (~hold), mask * hold
 
 
 class Scheme(DynamicsModel):
@@ -163,11 +234,11 @@ class Scheme(DynamicsModel):
         return ((np.asarray(y, dtype=np.float32) - self.out_mean) / self.out_std).astype(np.float32)
 
     def optimizer(self) -> torch.optim.SGD:
-        """The adaptation optimizer, made on first use with ``config.adapt_lr`` (a later
-        change of the config does not reach it)."""
+        """The adaptation optimizer, made on first use with the learning rate of
+        :meth:`adapt_rule` (a later change of the config does not reach it)."""
         if self._opt is None:
             self._opt = torch.optim.SGD(
-                self.trainable(), lr=self.config.adapt_lr, momentum=self.config.momentum
+                self.trainable(), lr=self.adapt_rule()[1], momentum=self.config.momentum
             )
         return self._opt
 
@@ -182,34 +253,62 @@ class Scheme(DynamicsModel):
         )
 
     def _loss(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> torch.Tensor:
-        pred = self.forward_norm(tx)
-        return (((pred - ty) ** 2).mean(-1) * tm).sum() / tm.sum().clamp_min(1.0)
+        return _masked_mse(self.forward_norm(tx), ty, tm)
+
+    def adapt_rule(self) -> tuple[int, float]:
+        """(SGD iterations, learning rate) of an update."""
+        return self.config.adapt_iters, self.config.adapt_lr
+
+    def _fit(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
+        """Change the trainable parameters to fit the steps of mask ``tm``; the reason
+        the update must be undone, or ''."""
+        return self._sgd(self.trainable(), lambda: self._loss(tx, ty, tm) + self.penalty())
+
+    def _sgd(self, params: list[nn.Parameter], loss_fn: Callable[[], torch.Tensor]) -> str:
+        """:meth:`adapt_rule`'s SGD iterations on ``loss_fn`` over ``params``; the reason
+        the update must be undone, or ''."""
+        opt = self.optimizer()
+        for _ in range(self.adapt_rule()[0]):
+            loss = loss_fn()
+            opt.zero_grad()
+            loss.backward()
+            gn = nn.utils.clip_grad_norm_(params, self.config.clip_norm)
+            if not (math.isfinite(loss.item()) and math.isfinite(float(gn))):
+                return "non-finite loss or gradient"
+            opt.step()
+        return ""
+
+    def _saved(self) -> Any:
+        """What :meth:`_restore` needs to undo an update."""
+        return (
+            [p.detach().clone() for p in self.trainable()],
+            copy.deepcopy(self.optimizer().state_dict()),
+        )
+
+    def _restore(self, saved: Any) -> None:
+        with torch.no_grad():
+            for p, s in zip(self.trainable(), saved[0], strict=True):
+                p.copy_(s)
+        self.optimizer().load_state_dict(saved[1])
 
     def update(self, batch: Batch) -> UpdateReport:
-        """Adapt to one batch of the new user's transitions (then discard it)."""
+        """Adapt to one batch of the new user's transitions (then discard it). With
+        ``holdout_frac``, the batch's last steps are held back and the update is undone
+        when their loss rises."""
         t0 = time.perf_counter()
         batch = [(x, y) for x, y in batch if len(x)]
         if not batch:
             return UpdateReport(False, math.nan, math.nan, "empty batch")
         tx, ty, tm = self._batch_tensors(batch)
-        params = self.trainable()
-        opt = self.optimizer()
-        saved_p = [p.detach().clone() for p in params]
-        saved_opt = copy.deepcopy(opt.state_dict())
+        fit_m, hold_m = hold_out(tm, self.config.holdout_frac)
+        saved = self._saved()
         with torch.no_grad():
-            before = float(self._loss(tx, ty, tm))
-        reason = ""
-        for _ in range(self.config.adapt_iters):
-            loss = self._loss(tx, ty, tm) + self.penalty()
-            opt.zero_grad()
-            loss.backward()
-            gn = nn.utils.clip_grad_norm_(params, self.config.clip_norm)
-            if not (math.isfinite(loss.item()) and math.isfinite(float(gn))):
-                reason = "non-finite loss or gradient"
-                break
-            opt.step()
+            before = float(self._loss(tx, ty, fit_m))
+            hold_before = float(self._loss(tx, ty, hold_m)) if hold_m.any() else math.nan
+        reason = self._fit(tx, ty, fit_m)
         with torch.no_grad():
-            after = float(self._loss(tx, ty, tm))
+            after = float(self._loss(tx, ty, fit_m))
+            hold_after = float(self._loss(tx, ty, hold_m)) if hold_m.any() else math.nan
         if not reason and not math.isfinite(after):
             reason = "non-finite loss after the update"
         if (
@@ -218,14 +317,14 @@ class Scheme(DynamicsModel):
             and after > self.config.explode_factor * max(before, 1e-6)
         ):
             reason = f"loss exploded ({before:.3g} -> {after:.3g})"
-        if not reason and not all(bool(torch.isfinite(p).all()) for p in params):
+        if not reason and not all(bool(torch.isfinite(p).all()) for p in self.trainable()):
             reason = "non-finite weights"
+        if not reason and hold_after > hold_before:
+            reason = f"held-back loss rose ({hold_before:.4g} -> {hold_after:.4g})"
         if reason:
-            with torch.no_grad():
-                for p, s in zip(params, saved_p, strict=True):
-                    p.copy_(s)
-            opt.load_state_dict(saved_opt)
-            self.events.append({"update": self.n_updates, "event": "rejected", "reason": reason})
+            self._restore(saved)
+            event = "held back" if reason.startswith("held-back") else "rejected"
+            self.events.append({"update": self.n_updates, "event": event, "reason": reason})
             return UpdateReport(False, before, before, reason, time.perf_counter() - t0)
         self.n_updates += 1
         return UpdateReport(True, before, after, "", time.perf_counter() - t0)
@@ -347,12 +446,23 @@ class Scratch(_NetScheme):
         return {"seconds": 0.0}
 
 
+def _finetune_rule(config: SchemeConfig) -> tuple[int, float]:
+    """(SGD iterations, learning rate) of the fine-tuning schemes."""
+    return (
+        config.adapt_iters if config.finetune_iters is None else config.finetune_iters,
+        config.adapt_lr if config.finetune_lr is None else config.finetune_lr,
+    )
+
+
 class FineTune(_NetScheme):
     """A person-agnostic LSTM (2 x 100) pretrained on all earlier users, then fine-tuned."""
 
     name = "finetune"
     layers = 2
     hidden = 100
+
+    def adapt_rule(self) -> tuple[int, float]:
+        return _finetune_rule(self.config)
 
     def pretrain(
         self, prior: TransitionSet, *, progress: Callable[[int, int], None] | None = None
@@ -390,6 +500,9 @@ class FineTuneMH(Scheme):
     def __init__(self, spec: FeatureSpec, config: SchemeConfig, n_heads: int = 1) -> None:
         super().__init__(spec, config)
         self._build(n_heads)
+
+    def adapt_rule(self) -> tuple[int, float]:
+        return _finetune_rule(self.config)
 
     def _build(self, n_heads: int) -> None:
         self.n_heads = n_heads
@@ -547,17 +660,28 @@ class Experts(Scheme):
         member after the other (the reference the stacked step is checked against)."""
         self._stack: tuple[tuple[object, ...], list[object], _Stacked | None] | None = None
         self._stack_last: tuple[State, np.ndarray, np.ndarray] | None = None
+        self._cached: torch.Tensor | None = None  # the experts' outputs on the batch
+        self.precision: np.ndarray | None = None
+        """``bayes``: the posterior precision of the combiner's weights that updates
+        change, one matrix per block (``1 x (3K + 1) x (3K + 1)``, shared by the 3
+        outputs, for the ``full`` form over K members' outputs and 1; ``3 x (K + 1) x
+        (K + 1)``, one per output, for ``diagonal``); None: the prior."""
 
     def _init_combiner(self) -> None:
         m = len(self.expert_models)
+        start = [i for i, n in enumerate(self.expert_names) if n == AGNOSTIC]
         with torch.no_grad():
             w = torch.zeros_like(self.combiner.weight)
-            for i in range(m):
-                w[:, i * STEP_SIZE : (i + 1) * STEP_SIZE] = torch.eye(STEP_SIZE) / m
+            if self.config.combiner_start == "agnostic" and start:
+                w[:, start[0] * STEP_SIZE : (start[0] + 1) * STEP_SIZE] = torch.eye(STEP_SIZE)
+            else:
+                for i in range(m):
+                    w[:, i * STEP_SIZE : (i + 1) * STEP_SIZE] = torch.eye(STEP_SIZE) / m
             if m == 0 and self.with_new_user:
                 w[:, :STEP_SIZE] = torch.eye(STEP_SIZE)
             self.combiner.weight.copy_(w)
             self.combiner.bias.zero_()
+        self.precision = None
 
     @classmethod
     def create(cls, spec: FeatureSpec, **config: Any) -> Experts:
@@ -615,11 +739,16 @@ class Experts(Scheme):
             else torch.zeros((*x_raw.shape[:2], 0))
         )
 
-    def _combine(self, experts_norm: torch.Tensor, x_norm: torch.Tensor) -> torch.Tensor:
+    def _members_norm(self, experts_norm: torch.Tensor, x_norm: torch.Tensor) -> torch.Tensor:
+        """Every member's output side by side ``B x T x 3K`` (the experts', then the
+        new-user model's), in the scheme's units."""
         parts = [experts_norm]
         if self.with_new_user:
             parts.append(self.new_user(x_norm)[0])
-        return self.combiner(self._members_out(torch.cat(parts, dim=-1)))
+        return self._members_out(torch.cat(parts, dim=-1))
+
+    def _combine(self, experts_norm: torch.Tensor, x_norm: torch.Tensor) -> torch.Tensor:
+        return self.combiner(self._members_norm(experts_norm, x_norm))
 
     def _members_out(self, z: torch.Tensor) -> torch.Tensor:
         """The members' outputs side by side; zeros of the combiner's width when there are
@@ -628,28 +757,82 @@ class Experts(Scheme):
             return torch.zeros((*z.shape[:-1], self.combiner.in_features))
         return z
 
-    def forward_norm(self, x: torch.Tensor) -> torch.Tensor:
+    def _experts_of(self, x: torch.Tensor) -> torch.Tensor:
+        """The frozen experts' outputs on normalized inputs (those of the batch being
+        fitted are computed once per update)."""
+        if self._cached is not None and self._cached.shape[:2] == x.shape[:2]:
+            return self._cached
         raw = x.numpy().copy()
         raw[..., :STEP_SIZE] = raw[..., :STEP_SIZE] * self.in_std + self.in_mean
-        return self._combine(self._expert_norm(raw), x)
+        return self._expert_norm(raw)
+
+    def forward_norm(self, x: torch.Tensor) -> torch.Tensor:
+        return self._combine(self._experts_of(x), x)
 
     def update(self, batch: Batch) -> UpdateReport:
         # the frozen experts' outputs on the batch are computed once, not per iteration
         batch = [(x, y) for x, y in batch if len(x)]
-        if batch:
-            n = max(len(x) for x, _ in batch)
-            cx, _, _ = _chunks([x for x, _ in batch], [y for _, y in batch], n)
-            cached = self._expert_norm(cx)
+        if not batch:
+            return super().update(batch)
+        n = max(len(x) for x, _ in batch)
+        cx, _, _ = _chunks([x for x, _ in batch], [y for _, y in batch], n)
+        self._cached = self._expert_norm(cx)
+        try:
+            return super().update(batch)
+        finally:
+            self._cached = None
 
-            def cached_forward(x: torch.Tensor) -> torch.Tensor:
-                return self._combine(cached, x)
+    def _fit(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
+        if self.config.combiner_rule == "sgd":
+            return super()._fit(tx, ty, tm)
+        reason = self._fit_new_user(tx, ty, tm) if self.with_new_user else ""
+        if reason:
+            return reason
+        with torch.no_grad():
+            z = self._members_norm(self._experts_of(tx), tx)
+        rows = tm > 0
+        z_np, y = z[rows].double().numpy(), ty[rows].double().numpy()
+        weight = self.combiner.weight.detach().double().numpy().copy()
+        bias = self.combiner.bias.detach().double().numpy().copy()
+        # the blocks of weights each update changes: (output rows, input columns)
+        if self.config.combiner_form == "full":
+            blocks = [(list(range(STEP_SIZE)), list(range(z_np.shape[1])))]
+        else:
+            outs = range(STEP_SIZE) if self.config.combiner_form == "diagonal" else [0]
+            blocks = [([d], list(range(d, z_np.shape[1], STEP_SIZE))) for d in outs]
+        prec = self.precision
+        if prec is None:
+            prec = np.stack([self.config.prior_steps * np.eye(len(c) + 1) for _, c in blocks])
+        prec2 = np.empty_like(prec)
+        for i, (r, c) in enumerate(blocks):
+            phi = np.concatenate([z_np[:, c], np.ones((len(z_np), 1))], axis=1)
+            w = np.concatenate([weight[np.ix_(r, c)], bias[r, None]], axis=1)
+            w2, prec2[i] = bayes_linear_update(w, prec[i], phi, y[:, r])
+            weight[np.ix_(r, c)], bias[r] = w2[:, :-1], w2[:, -1]
+        if not (np.isfinite(weight).all() and np.isfinite(prec2).all()):
+            return "non-finite combiner"
+        with torch.no_grad():
+            self.combiner.weight.copy_(torch.from_numpy(weight))
+            self.combiner.bias.copy_(torch.from_numpy(bias))
+        self.precision = prec2
+        return ""
 
-            self.forward_norm = cached_forward  # type: ignore[method-assign]
-            try:
-                return super().update(batch)
-            finally:
-                del self.forward_norm  # back to the class's method
-        return super().update(batch)
+    def _fit_new_user(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
+        """``bayes``: SGD on the new-user model's own one-step MSE (as ``scratch``)."""
+        params = list(self.new_user.parameters())
+
+        def loss() -> torch.Tensor:
+            l2 = 0.5 * self.config.l2 * sum((p**2).sum() for p in params)
+            return _masked_mse(self.new_user(tx)[0], ty, tm) + l2
+
+        return self._sgd(params, loss)
+
+    def _saved(self) -> Any:
+        return (*super()._saved(), None if self.precision is None else self.precision.copy())
+
+    def _restore(self, saved: Any) -> None:
+        super()._restore(saved)
+        self.precision = saved[2]
 
     def weights(self) -> np.ndarray:
         """``(M [+1],)``: the combiner's mean absolute weight on each member (the
@@ -670,6 +853,8 @@ class Experts(Scheme):
         for i, e in enumerate(self.expert_models):
             for k in ("in_mean", "in_std", "out_mean", "out_std"):
                 out[f"expert{i}_{k}"] = getattr(e, k)
+        if self.precision is not None:
+            out["combiner_precision"] = self.precision.copy()
         return out
 
     @classmethod
@@ -685,6 +870,8 @@ class Experts(Scheme):
         for i, e in enumerate(m.expert_models):
             for k in ("in_mean", "in_std", "out_mean", "out_std"):
                 setattr(e, k, np.asarray(arrays[f"expert{i}_{k}"], dtype=np.float32))
+        if "combiner_precision" in arrays:
+            m.precision = np.array(arrays["combiner_precision"], dtype=np.float64)
         return m
 
     # ------------------------------------------------------------------ step interface
@@ -1050,15 +1237,40 @@ def train_experts(
     *,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[list[LSTMModel], list[str]]:
-    """Experts for the earlier users: one per user, or per cluster beyond ``max_experts``."""
+    """Experts for the earlier users: one per user, or per cluster beyond ``max_experts``;
+    then, with ``config.agnostic_member``, one person-agnostic member (:data:`AGNOSTIC`)."""
     groups = cluster_users(prior, config.max_experts, seed=config.seed)
+    n = len(groups) + int(config.agnostic_member)
     experts, names = [], []
     for i, g in enumerate(groups):
         experts.append(train_expert(prior.of_users(g), config, config.seed + 1 + i))
         names.append("+".join(g))
         if progress is not None:
-            progress(i + 1, len(groups))
+            progress(i + 1, n)
+    if config.agnostic_member:
+        experts.append(train_agnostic(prior, config))
+        names.append(AGNOSTIC)
+        if progress is not None:
+            progress(n, n)
     return experts, names
+
+
+def train_agnostic(prior: TransitionSet, config: SchemeConfig) -> LSTMModel:
+    """The person-agnostic member of the weighted experts: an expert's LSTM (1 x 50)
+    trained on all earlier users' data at once."""
+    return train_expert(prior, config, config.seed)
+
+
+def bayes_linear_update(
+    w: np.ndarray, precision: np.ndarray, phi: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """One step of Bayesian linear regression with a Gaussian prior: the prior mean ``w``
+    (``O x F``, one row per output) and precision ``F x F`` (shared by the outputs), and
+    observations ``phi`` (``N x F``) with targets ``y`` (``N x O``), give the posterior
+    mean ``(P + phi^T phi)^-1 (P w^T + phi^T y)`` and precision ``P + phi^T phi``."""
+    p2 = precision + phi.T @ phi
+    w2 = np.linalg.solve(p2, precision @ w.T + phi.T @ y).T
+    return w2, p2
 
 
 SCHEMES: dict[str, type[Scheme]] = {
