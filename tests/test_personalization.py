@@ -51,12 +51,23 @@ USERS = ("A", "B", "C")
 RATES = {"A": 0.3, "B": -0.3, "C": 0.0}
 """The earlier users' constant turn rates [rad/s] (all at 1 m/s, heading along the velocity)."""
 ADAPT = SchemeConfig(
-    adapt_iters=20, adapt_lr=0.02, momentum=0.9, l2=1e-4, clip_norm=1.0, explode_factor=10.0
+    adapt_iters=20,
+    adapt_lr=0.02,
+    momentum=0.9,
+    l2=1e-4,
+    clip_norm=1.0,
+    explode_factor=10.0,
+    combiner_rule="sgd",
+    combiner_form="full",
+    agnostic_member=False,
+    combiner_start="mean",
 )
 """Adaptation pinned here, not taken from the defaults (which are tuned for long streams of
-real walking: a few gentle iterations per batch over many batches). The tests adapt on
-four 30 s batches of toy walkers, so each update takes 20 iterations at 0.02: enough for
-the combiner and the new-user model to learn a toy walker in those four batches."""
+real walking: a gentle closed-form update of the speed weights over many batches). These
+tests characterise the paper's rule (SGD on the combiner and the new-user model, from the
+experts' mean); they adapt on four 30 s batches of toy walkers, so each update takes 20
+iterations at 0.02: enough for the combiner and the new-user model to learn a toy walker
+in those four batches."""
 SMALL = replace(ADAPT, pretrain_updates=60, expert_updates=100)
 """Pretraining just long enough to change every scheme (the contract tests)."""
 EXPERT = replace(ADAPT, expert_updates=250)

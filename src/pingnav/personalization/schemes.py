@@ -12,11 +12,16 @@ user's transitions (the paper: 30 s of walking; the batch is then discarded).
 - ``finetune_mh``: the same trunk pretrained with one output head per earlier user; a new
   head (initialised as the mean of the earlier heads) and the trunk are fine-tuned.
 - ``experts``: the paper's weighted experts: M frozen person-specific LSTMs (one per earlier
-  user, or per cluster of users when there are more than ``max_experts``), a new-user LSTM
-  from scratch and a fully connected combiner ``theta_W`` over their outputs; only
-  ``theta_l = [theta_W, theta_{M+1}]`` are updated, by SGD on the MSE plus
-  ``lambda / 2 ||theta_l||^2``. The combiner starts as the mean of the experts (the
-  new-user model's weight 0).
+  user, or per cluster of users when there are more than ``max_experts``), by default one
+  more frozen member trained on all earlier users (person-agnostic, :data:`AGNOSTIC`), a
+  new-user LSTM from scratch and a fully connected combiner ``theta_W`` over their
+  outputs. By default the combiner starts with all weight on the person-agnostic member
+  and an update is closed-form: the posterior mean of a Bayesian linear regression of the
+  speed on the members' speeds (``combiner_rule="bayes"``, ``combiner_form="speed"``,
+  prior at the start, ``prior_steps``); the new-user model learns its own MSE by SGD.
+  The paper's rule (``combiner_rule="sgd"``: SGD on the MSE plus
+  ``lambda / 2 ||theta_l||^2`` over ``theta_l = [theta_W, theta_{M+1}]``, from the mean of
+  the experts) is kept as an option. Why: docs/personalization.md.
 - ``experts_ns``: the same without the new-user model.
 
 Units: all schemes standardize inputs and outputs with the earlier users' pooled mean and
@@ -27,7 +32,8 @@ from a zero recurrent state.
 Robustness: an update whose loss or gradient is not finite, or that leaves the batch loss
 more than ``explode_factor`` times higher than before it, is rejected: the weights and
 optimizer state from before the update are restored and the event is logged
-(:attr:`Scheme.events`).
+(:attr:`Scheme.events`). With ``holdout_frac``, the batch's last steps are held back and
+an update that raises their loss is undone the same way.
 """
 
 from __future__ import annotations
@@ -94,23 +100,23 @@ class SchemeConfig:
     ``adapt_iters``); tuned on validation walks as carefully as the experts' rule."""
     finetune_lr: float | None = None
     """Learning rate of ``finetune`` and ``finetune_mh`` (None: ``adapt_lr``)."""
-    combiner_rule: str = "sgd"
+    combiner_rule: str = "bayes"
     """How an update changes the experts' combiner: ``sgd`` (the paper's Alg. 2: SGD on
     the MSE with the new-user model) or ``bayes`` (the posterior mean of a Bayesian
     linear regression of the targets on the members' outputs, with a Gaussian prior at
     the combiner's start: a closed form, the new-user model then learns its own MSE)."""
-    combiner_form: str = "full"
+    combiner_form: str = "speed"
     """``bayes``: which weights of the combiner an update changes: ``full`` (every output
     from every member's 3 outputs, and a bias) or ``diagonal`` (each output from the same
     output of every member, and a bias; the other weights stay at their start) or
     ``speed`` (as ``diagonal``, for the speed ``rho`` only)."""
-    prior_steps: float = 100.0
+    prior_steps: float = 300.0
     """``bayes``: the prior precision on the combiner, as a number of steps of evidence
     (in standardized units): the larger, the longer the start holds."""
-    agnostic_member: bool = False
+    agnostic_member: bool = True
     """:func:`train_experts` also trains one person-agnostic member on all earlier users
     (named :data:`AGNOSTIC`)."""
-    combiner_start: str = "mean"
+    combiner_start: str = "agnostic"
     """Where the combiner starts: ``mean`` (of the person-specific experts) or
     ``agnostic`` (all weight on the person-agnostic member, the mean when there is none)."""
     seed: int = 0
