@@ -16,12 +16,7 @@ from pingnav.dynamics.spec import FeatureSpec
 from pingnav.dynamics.transitions import build_transitions
 from pingnav.experiments.adaptation import AdaptationConfig, run_adaptation
 from pingnav.experiments.datasets import open_dataset
-from pingnav.personalization.schemes import SchemeConfig
-
-PAPER = SchemeConfig(
-    combiner_rule="sgd", combiner_form="full", agnostic_member=False, combiner_start="mean"
-)
-"""The paper's rule: SGD on the combiner and new-user model, from the experts' mean."""
+from pingnav.personalization.schemes import PAPER_RULE
 
 
 def main() -> None:
@@ -35,7 +30,7 @@ def main() -> None:
     ts = build_transitions(ds, FeatureSpec(surroundings="obstacles"), plan)
     cfg = AdaptationConfig(max_users=args.users, workers=1)
     if args.paper:
-        cfg = replace(cfg, scheme=PAPER)
+        cfg = replace(cfg, scheme=PAPER_RULE)
     run_adaptation(ts, plan, cfg, args.out, dataset_info=info)
     print((args.out / "report.md").read_text())
 

@@ -25,9 +25,9 @@ from pingnav.dynamics.transitions import build_transitions
 from pingnav.experiments.adaptation import stream_batches
 from pingnav.fsio import write_json_atomic
 from pingnav.personalization.schemes import (
+    PAPER_RULE,
     SCHEME_NAMES,
     Experts,
-    SchemeConfig,
     make_scheme,
     segment_batch,
     train_experts,
@@ -66,7 +66,7 @@ def main() -> None:
     val = v.where(lambda s: s.walk_id == second)
     assert all(s.route_id != "route3" for s in [*adapt, *val])
     w = make_windows(val, 20, 40, 2)
-    base = SchemeConfig()
+    base = PAPER_RULE  # the rule this script chose the rate of
     experts, names = train_experts(prior, base)
     pre = {}
     for name in ("finetune", "finetune_mh"):

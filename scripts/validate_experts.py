@@ -44,6 +44,7 @@ from pingnav.experiments.datasets import open_dataset
 from pingnav.fsio import write_json_atomic
 from pingnav.personalization.schemes import (
     AGNOSTIC,
+    PAPER_RULE,
     Experts,
     Scheme,
     SchemeConfig,
@@ -52,13 +53,7 @@ from pingnav.personalization.schemes import (
     train_expert,
 )
 
-BASE = SchemeConfig(
-    combiner_rule="sgd",
-    combiner_form="full",
-    prior_steps=100.0,
-    agnostic_member=False,
-    combiner_start="mean",
-)
+BASE = PAPER_RULE
 """The paper's rule (the defaults before issue 18): every variant changes it."""
 SCORE_AFTER = (1, 2, 3, 4, 6, 8, 12, 16, 20)
 """Numbers of updates after which a variant is scored (and after the last)."""

@@ -32,6 +32,7 @@ from pingnav.experiments.adaptation import stream_batches
 from pingnav.mdp.reparam import wrap
 from pingnav.personalization.schemes import (
     AGNOSTIC,
+    PAPER_RULE,
     SCHEME_NAMES,
     Batch,
     Experts,
@@ -50,17 +51,14 @@ NONE = FeatureSpec(surroundings="none")
 USERS = ("A", "B", "C")
 RATES = {"A": 0.3, "B": -0.3, "C": 0.0}
 """The earlier users' constant turn rates [rad/s] (all at 1 m/s, heading along the velocity)."""
-ADAPT = SchemeConfig(
+ADAPT = replace(
+    PAPER_RULE,
     adapt_iters=20,
     adapt_lr=0.02,
     momentum=0.9,
     l2=1e-4,
     clip_norm=1.0,
     explode_factor=10.0,
-    combiner_rule="sgd",
-    combiner_form="full",
-    agnostic_member=False,
-    combiner_start="mean",
 )
 """Adaptation pinned here, not taken from the defaults (which are tuned for long streams of
 real walking: a gentle closed-form update of the speed weights over many batches). These

@@ -17,8 +17,9 @@ user's transitions (the paper: 30 s of walking; the batch is then discarded).
   new-user LSTM from scratch and a fully connected combiner ``theta_W`` over their
   outputs. By default the combiner starts with all weight on the person-agnostic member
   and an update is closed-form: the posterior mean of a Bayesian linear regression of the
-  speed on the members' speeds (``combiner_rule="bayes"``, ``combiner_form="speed"``,
-  prior at the start, ``prior_steps``); the new-user model learns its own MSE by SGD.
+  targets on the members' outputs (``combiner_rule="bayes"``, ``combiner_form="full"``,
+  a strong prior at the start, ``prior_steps``); the new-user model learns its own MSE by
+  SGD.
   The paper's rule (``combiner_rule="sgd"``: SGD on the MSE plus
   ``lambda / 2 ||theta_l||^2`` over ``theta_l = [theta_W, theta_{M+1}]``, from the mean of
   the experts) is kept as an option. Why: docs/personalization.md.
@@ -105,12 +106,12 @@ class SchemeConfig:
     the MSE with the new-user model) or ``bayes`` (the posterior mean of a Bayesian
     linear regression of the targets on the members' outputs, with a Gaussian prior at
     the combiner's start: a closed form, the new-user model then learns its own MSE)."""
-    combiner_form: str = "speed"
+    combiner_form: str = "full"
     """``bayes``: which weights of the combiner an update changes: ``full`` (every output
     from every member's 3 outputs, and a bias) or ``diagonal`` (each output from the same
     output of every member, and a bias; the other weights stay at their start) or
     ``speed`` (as ``diagonal``, for the speed ``rho`` only)."""
-    prior_steps: float = 300.0
+    prior_steps: float = 3000.0
     """``bayes``: the prior precision on the combiner, as a number of steps of evidence
     (in standardized units): the larger, the longer the start holds."""
     agnostic_member: bool = True
@@ -138,6 +139,13 @@ class SchemeConfig:
             )
         if not (0.0 <= self.holdout_frac < 1.0 and self.prior_steps > 0):
             raise ModelError("holdout_frac must be in [0, 1) and prior_steps positive")
+
+
+PAPER_RULE = SchemeConfig(
+    combiner_rule="sgd", combiner_form="full", agnostic_member=False, combiner_start="mean"
+)
+"""The paper's weighted experts (the defaults before issue 18): the experts' mean to start
+with, SGD on the combiner and the new-user model, no person-agnostic member."""
 
 
 @dataclass
