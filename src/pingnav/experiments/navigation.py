@@ -413,8 +413,10 @@ class TrainJob:
 def train_job(job: TrainJob) -> Any:
     """The trained model of ``job`` (a fold of :func:`train_models`)."""
     from pingnav.dynamics.base import make_model
-    from pingnav.personalization.schemes import train_expert
+    from pingnav.personalization.schemes import AGNOSTIC, train_agnostic, train_expert
 
+    if job.name == AGNOSTIC:  # the experts' person-agnostic member, on all earlier users
+        return train_agnostic(job.ts, job.config)
     if not job.users:
         m = make_model(
             "lstm_reparam",
@@ -469,9 +471,11 @@ def train_models(
     groups: list[list[str]] = []
     if "ping" in needs:  # as personalization.schemes.train_experts clusters and seeds them
         groups = cluster_users(ts, sc_cfg.max_experts, seed=sc_cfg.seed)
+        if sc_cfg.agnostic_member:  # the person-agnostic member, on all earlier users
+            groups.append(sorted(ts.users))
         jobs += [
-            TrainJob("+".join(g), g, ts, sc_cfg, sc_cfg.seed + 1 + i, cfg.model_updates)
-            for i, g in enumerate(groups)
+            TrainJob(_member_name(g, groups, sc_cfg), g, ts, sc_cfg, seed, cfg.model_updates)
+            for g, seed in zip(groups, _member_seeds(groups, sc_cfg), strict=True)
         ]
     if progress:
         progress("models")
@@ -483,10 +487,26 @@ def train_models(
     if "ping" in needs:
         units = make_scheme("experts", spec, sc_cfg)
         units.set_units(ts)
-        out["experts"] = [by["+".join(g)] for g in groups]
-        out["expert_names"] = ["+".join(g) for g in groups]
+        names = [_member_name(g, groups, sc_cfg) for g in groups]
+        out["experts"] = [by[n] for n in names]
+        out["expert_names"] = names
         out["units"] = (units.in_mean, units.in_std, units.out_mean, units.out_std)
     return out
+
+
+def _member_name(group: list[str], groups: list[list[str]], config: Any) -> str:
+    from pingnav.personalization.schemes import AGNOSTIC
+
+    last = config.agnostic_member and group is groups[-1]
+    return AGNOSTIC if last else "+".join(group)
+
+
+def _member_seeds(groups: list[list[str]], config: Any) -> list[int]:
+    """The seeds :func:`~pingnav.personalization.schemes.train_experts` gives them."""
+    n = len(groups) - int(config.agnostic_member)
+    return [config.seed + 1 + i for i in range(n)] + (
+        [config.seed] if config.agnostic_member else []
+    )
 
 
 def expert_models(
