@@ -584,7 +584,9 @@ def test_ping_updates_the_experts_every_30_s(cohort: tuple[FloorPlan, Transition
     plan, ts = cohort
     scheme = make_scheme("experts", FeatureSpec(), SchemeConfig(expert_updates=50))
     scheme.pretrain(ts)
-    assert len(scheme.expert_models) == 2  # type: ignore[attr-defined]
+    # one expert per user, and the person-agnostic member (the default since issue 18)
+    members = 2 + int(SchemeConfig().agnostic_member)
+    assert len(scheme.expert_models) == members  # type: ignore[attr-defined]
     before = [p.detach().clone() for p in scheme.trainable()]
     # (64 candidates: the experts' decisions are what is slow, and not what is tested)
     log, agent = guided_walk(plan, scheme, "ping", 5, 75.0, MPCConfig(n_candidates=64))
