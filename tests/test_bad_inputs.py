@@ -378,7 +378,7 @@ def test_os_error_is_one_line() -> None:
 @pytest.mark.parametrize(
     ("args", "offsets_s"),
     [
-        (["simulate", "--route", "route2"], (0.5, 2.5, 4.0)),
+        (["simulate", "--route", "route2"], (1.0, 2.5, 4.0)),
         (["cohort", "generate", "--users", "20"], (3.0, 5.0)),
     ],
     ids=["simulate", "cohort"],

@@ -123,12 +123,14 @@ class LocalRunner(_Closing):
         try:
             futures = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
             pending = set(futures)
+            finished = 0
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
+                for f in done:  # progress once per fold, even when several end together
                     results[futures[f]] = f.result()
-                if progress is not None:
-                    progress(n - len(pending), n)
+                    finished += 1
+                    if progress is not None:
+                        progress(finished, n)
         except BaseException:
             # an error or Ctrl-C: the remaining results are lost anyway, so do not wait
             # for folds that may run for minutes (the workers ignore SIGINT)
