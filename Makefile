@@ -31,7 +31,8 @@ browser:
 	fi
 
 unit: $(STAMP) browser
-	$(BIN)/python -m pytest -n 2 -q
+	$(BIN)/python -m pytest -n 2 -q -m "not serial"
+	$(BIN)/python -m pytest -q -m serial
 
 test: lint types unit
 

@@ -375,6 +375,7 @@ def test_os_error_is_one_line() -> None:
 
 # ---------------------------------------------------------------------------- Ctrl-C
 @pytest.mark.slow
+@pytest.mark.serial
 @pytest.mark.parametrize(
     ("args", "offsets_s"),
     [

@@ -155,6 +155,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.serial
 @pytest.mark.parametrize(("kind", "start_s"), [("local", 8), ("ray", 25)])
 def test_ctrl_c_of_a_parallel_run_is_one_line(tmp_path: Path, kind: str, start_s: float) -> None:
     if kind == "ray":
