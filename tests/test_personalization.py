@@ -568,7 +568,7 @@ def test_the_stacked_step_is_the_members_step_after_every_change(
 
     def stacked_vs_members() -> np.ndarray:
         """The stacked step's predictions, checked against the members' step."""
-        assert sc._stacked() is not None  # the fast path is the one taken
+        assert sc.stacked_weights() is not None  # the fast path is the one taken
         keep = [s.copy() for s in warm]
         ys, st = run(True)
         ref, ref_st = run(False)
@@ -603,7 +603,7 @@ def test_the_stacked_step_is_the_members_step_after_every_change(
     # members of other sizes: one after the other, as before
     small = type(own[0])(NONE, "reparam", replace(own[0].config, hidden=20))
     sc.set_experts([*own[:2], small], ["A", "B", "small"])
-    assert sc._stacked() is None
+    assert sc.stacked_weights() is None
     y, st = sc.step(seq[:, 0], sc.initial_state(6))
     assert y.shape == (6, 3) and st[4].shape == (6, 1, 20)
 

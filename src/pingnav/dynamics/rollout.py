@@ -98,11 +98,7 @@ def history_steps(model: DynamicsModel, h: History) -> np.ndarray:
 def warm_start(model: DynamicsModel, h: History, features_fn: FeaturesFn | None = None) -> Cursor:
     """Run the model over the history; the :class:`Cursor` to roll out from."""
     b, n = h.pose.shape[0], h.n_steps
-    if n < 1:
-        raise ModelError("a history needs at least two poses (one observed step)")
-    if h.actions.shape != (b, n, ENCODING_SIZE):
-        raise ModelError(f"history actions must be B x H x {ENCODING_SIZE}")
-    steps = history_steps(model, h)
+    steps = checked_history_steps(model, h)
     feats = h.features
     nf = model.spec.n_features
     if feats is None:
@@ -113,9 +109,7 @@ def warm_start(model: DynamicsModel, h: History, features_fn: FeaturesFn | None 
             )
         if nf:
             assert features_fn is not None
-            flat = h.pose.reshape(-1, 3)
-            fl = np.repeat(h.floor, n + 1)
-            feats = features_fn(flat[:, 0], flat[:, 1], flat[:, 2], fl).reshape(b, n + 1, nf)
+            feats = features_fn(*history_feature_poses(h)).reshape(b, n + 1, nf)
         else:
             feats = np.zeros((b, n + 1, 0), dtype=np.float32)
     if feats.shape[-1] != nf:
@@ -126,6 +120,24 @@ def warm_start(model: DynamicsModel, h: History, features_fn: FeaturesFn | None 
     inputs, beta = warm_inputs(model, h, steps, feats)
     state = model.warmup(inputs)
     return Cursor(state, steps[:, -1], h.pose[:, -1].copy(), beta, h.floor, feats[:, -1])
+
+
+def checked_history_steps(model: DynamicsModel, h: History) -> np.ndarray:
+    """The observed steps of ``h`` in ``model``'s space (:func:`history_steps`), after
+    checking that it has at least one and an action per step."""
+    b, n = h.pose.shape[0], h.n_steps
+    if n < 1:
+        raise ModelError("a history needs at least two poses (one observed step)")
+    if h.actions.shape != (b, n, ENCODING_SIZE):
+        raise ModelError(f"history actions must be B x H x {ENCODING_SIZE}")
+    return history_steps(model, h)
+
+
+def history_feature_poses(h: History) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every pose of ``h`` flattened (``x``, ``y``, ``heading_rad``, ``floor``, each
+    ``B(H+1)``): where its surroundings are looked up."""
+    flat = h.pose.reshape(-1, 3)
+    return flat[:, 0], flat[:, 1], flat[:, 2], np.repeat(h.floor, h.n_steps + 1)
 
 
 def warm_inputs(

@@ -39,12 +39,12 @@ from pingnav.dynamics.rollout import (
     Cursor,
     History,
     _step_inputs,
-    history_steps,
+    checked_history_steps,
+    history_feature_poses,
     integrate_step,
     warm_inputs,
 )
 from pingnav.dynamics.spec import STEP_SIZE, ModelError
-from pingnav.mdp.actions import ENCODING_SIZE
 
 __all__ = [
     "FeaturesRequest",
@@ -83,7 +83,7 @@ class StepHandle:
 
 @dataclass(eq=False)
 class _ExpertsStack:
-    """A weighted-experts scheme's folded weights (``Experts._stacked``), split into the
+    """A weighted-experts scheme's folded weights (``Experts.stacked_weights()``), split into the
     shared experts (``m`` members, the same for every scheme over the same experts) and
     its own new-user member (``own``: 0 or 1); feature-major, as the scheme's own step."""
 
@@ -112,7 +112,7 @@ def prepare(model: DynamicsModel) -> StepHandle:
 
 def _experts_stack(model: DynamicsModel) -> _ExpertsStack | None:
     """The split folded weights of a stackable weighted-experts scheme, else None."""
-    stacked = getattr(model, "_stacked", None)
+    stacked = getattr(model, "stacked_weights", None)
     if stacked is None or not getattr(model, "stacked", False):
         return None
     st = stacked()
@@ -433,20 +433,14 @@ def warm_start_steps(
     layout)."""
     model = handle.model
     b, n = h.pose.shape[0], h.n_steps
-    if n < 1:
-        raise ModelError("a history needs at least two poses (one observed step)")
-    if h.actions.shape != (b, n, ENCODING_SIZE):
-        raise ModelError(f"history actions must be B x H x {ENCODING_SIZE}")
-    steps = history_steps(model, h)
+    steps = checked_history_steps(model, h)
     nf = model.spec.n_features
     feats = h.features
     if feats is None:
         if nf:
             if features_fn is None:
                 raise ModelError(f"model {model.name!r} uses surroundings; give a features_fn")
-            flat = h.pose.reshape(-1, 3)
-            fl = np.repeat(h.floor, n + 1)
-            f = yield FeaturesRequest(features_fn, flat[:, 0], flat[:, 1], flat[:, 2], fl)
+            f = yield FeaturesRequest(features_fn, *history_feature_poses(h))
             feats = np.asarray(f).reshape(b, n + 1, nf)
         else:
             feats = np.zeros((b, n + 1, 0), dtype=np.float32)

@@ -1,0 +1,557 @@
+"""The weighted experts (``experts``, ``experts_ns``) and their stacked step."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from pingnav.dynamics.base import DynamicsModel, State
+from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMNet, LSTMReparam, _chunks
+from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec, ModelError
+from pingnav.dynamics.transitions import TransitionSet
+from pingnav.personalization.base import (
+    AGNOSTIC,
+    Batch,
+    Scheme,
+    SchemeConfig,
+    UpdateReport,
+    _masked_mse,
+    _scheme_config,
+    _view,
+)
+from pingnav.personalization.training import bayes_linear_update, train_experts
+
+
+class Experts(Scheme):
+    """Weighted experts: frozen person-specific experts, a new-user model, a combiner."""
+
+    name = "experts"
+    with_new_user: ClassVar[bool] = True
+
+    def __init__(self, spec: FeatureSpec, config: SchemeConfig, n_experts: int = 0) -> None:
+        super().__init__(spec, config)
+        self.expert_models: list[LSTMModel] = [
+            LSTMReparam(spec, "reparam", LSTMConfig(seed=config.seed + 1 + i))
+            for i in range(n_experts)
+        ]
+        self.expert_names: list[str] = [f"expert{i}" for i in range(n_experts)]
+        self.new_user = LSTMNet(spec.input_size, 50, 1)
+        self.new_user.init_from(torch.Generator().manual_seed(config.seed))
+        self.new_user.eval()
+        n_in = STEP_SIZE * (n_experts + (1 if self.with_new_user else 0))
+        self.combiner = nn.Linear(max(n_in, STEP_SIZE), STEP_SIZE)
+        self._init_combiner()
+        self.stacked = True
+        """Step all members at once when they allow it (:meth:`step`); False: always one
+        member after the other (the reference the stacked step is checked against)."""
+        self._stack: tuple[tuple[object, ...], list[object], Stacked | None] | None = None
+        self._stack_last: tuple[State, np.ndarray, np.ndarray] | None = None
+        self._cached: torch.Tensor | None = None  # the experts' outputs on the batch
+        self.precision: np.ndarray | None = None
+        """``bayes``: the posterior precision of the combiner's weights that updates
+        change, one matrix per block (``1 x (3K + 1) x (3K + 1)``, shared by the 3
+        outputs, for the ``full`` form over K members' outputs and 1; ``3 x (K + 1) x
+        (K + 1)``, one per output, for ``diagonal``); None: the prior."""
+
+    def _init_combiner(self) -> None:
+        m = len(self.expert_models)
+        start = [i for i, n in enumerate(self.expert_names) if n == AGNOSTIC]
+        with torch.no_grad():
+            w = torch.zeros_like(self.combiner.weight)
+            if self.config.combiner_start == "agnostic" and start:
+                w[:, start[0] * STEP_SIZE : (start[0] + 1) * STEP_SIZE] = torch.eye(STEP_SIZE)
+            else:
+                for i in range(m):
+                    w[:, i * STEP_SIZE : (i + 1) * STEP_SIZE] = torch.eye(STEP_SIZE) / m
+            if m == 0 and self.with_new_user:
+                w[:, :STEP_SIZE] = torch.eye(STEP_SIZE)
+            self.combiner.weight.copy_(w)
+            self.combiner.bias.zero_()
+        self.precision = None
+
+    @classmethod
+    def create(cls, spec: FeatureSpec, **config: Any) -> Experts:
+        n = int(config.pop("n_experts", 0))
+        return cls(spec, _scheme_config(config), n)
+
+    def extra_config(self) -> dict[str, Any]:
+        return {"n_experts": len(self.expert_models), "expert_names": self.expert_names}
+
+    # ------------------------------------------------------------------ building
+    def set_experts(self, experts: Sequence[LSTMModel], names: Sequence[str]) -> None:
+        """Use already-trained person-specific models as the (frozen) experts."""
+        for e in experts:
+            if e.space != "reparam":
+                raise ModelError("experts must predict the reparameterized state")
+            e.spec.require(self.spec, what="an expert")
+        self.expert_models = list(experts)
+        self.expert_names = list(names)
+        n_in = STEP_SIZE * (len(experts) + (1 if self.with_new_user else 0))
+        self.combiner = nn.Linear(n_in, STEP_SIZE)
+        self._init_combiner()
+        self._opt = None
+
+    def pretrain(
+        self, prior: TransitionSet, *, progress: Callable[[int, int], None] | None = None
+    ) -> dict[str, Any]:
+        """Train one expert per earlier user (or cluster of users): see
+        :func:`train_experts`; reuse experts across folds with :meth:`set_experts`."""
+        t0 = time.perf_counter()
+        self.set_units(prior)
+        experts, names = train_experts(prior, self.config, progress=progress)
+        self.set_experts(experts, names)
+        return {"seconds": time.perf_counter() - t0, "experts": names}
+
+    # ------------------------------------------------------------------ model
+    def trainable(self) -> list[nn.Parameter]:
+        ps = list(self.combiner.parameters())
+        if self.with_new_user:
+            ps += list(self.new_user.parameters())
+        return ps
+
+    def penalty(self) -> torch.Tensor:
+        return 0.5 * self.config.l2 * sum((p**2).sum() for p in self.trainable())  # type: ignore[return-value]
+
+    def _expert_norm(self, x_raw: np.ndarray) -> torch.Tensor:
+        """Frozen experts' predictions of raw inputs ``B x T x D``, in the scheme's units:
+        ``B x T x 3M``."""
+        outs = []
+        for e in self.expert_models:
+            p, _ = e.predict_sequence(x_raw)
+            outs.append(self.norm_out(p))
+        return (
+            torch.from_numpy(np.concatenate(outs, axis=-1))
+            if outs
+            else torch.zeros((*x_raw.shape[:2], 0))
+        )
+
+    def _members_norm(self, experts_norm: torch.Tensor, x_norm: torch.Tensor) -> torch.Tensor:
+        """Every member's output side by side ``B x T x 3K`` (the experts', then the
+        new-user model's), in the scheme's units."""
+        parts = [experts_norm]
+        if self.with_new_user:
+            parts.append(self.new_user(x_norm)[0])
+        return self._members_out(torch.cat(parts, dim=-1))
+
+    def _combine(self, experts_norm: torch.Tensor, x_norm: torch.Tensor) -> torch.Tensor:
+        return self.combiner(self._members_norm(experts_norm, x_norm))
+
+    def _members_out(self, z: torch.Tensor) -> torch.Tensor:
+        """The members' outputs side by side; zeros of the combiner's width when there are
+        none (experts_ns before its experts are set: the combiner's bias predicts)."""
+        if z.shape[-1] == 0:
+            return torch.zeros((*z.shape[:-1], self.combiner.in_features))
+        return z
+
+    def _experts_of(self, x: torch.Tensor) -> torch.Tensor:
+        """The frozen experts' outputs on normalized inputs (those of the batch being
+        fitted are computed once per update)."""
+        if self._cached is not None and self._cached.shape[:2] == x.shape[:2]:
+            return self._cached
+        raw = x.numpy().copy()
+        raw[..., :STEP_SIZE] = raw[..., :STEP_SIZE] * self.in_std + self.in_mean
+        return self._expert_norm(raw)
+
+    def forward_norm(self, x: torch.Tensor) -> torch.Tensor:
+        return self._combine(self._experts_of(x), x)
+
+    def update(self, batch: Batch) -> UpdateReport:
+        # the frozen experts' outputs on the batch are computed once, not per iteration
+        batch = [(x, y) for x, y in batch if len(x)]
+        if not batch:
+            return super().update(batch)
+        n = max(len(x) for x, _ in batch)
+        cx, _, _ = _chunks([x for x, _ in batch], [y for _, y in batch], n)
+        self._cached = self._expert_norm(cx)
+        try:
+            return super().update(batch)
+        finally:
+            self._cached = None
+
+    def _fit(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
+        if self.config.combiner_rule == "sgd":
+            return super()._fit(tx, ty, tm)
+        reason = self._fit_new_user(tx, ty, tm) if self.with_new_user else ""
+        if reason:
+            return reason
+        with torch.no_grad():
+            z = self._members_norm(self._experts_of(tx), tx)
+        rows = tm > 0
+        z_np, y = z[rows].double().numpy(), ty[rows].double().numpy()
+        weight = self.combiner.weight.detach().double().numpy().copy()
+        bias = self.combiner.bias.detach().double().numpy().copy()
+        # the blocks of weights each update changes: (output rows, input columns)
+        if self.config.combiner_form == "full":
+            blocks = [(list(range(STEP_SIZE)), list(range(z_np.shape[1])))]
+        else:
+            outs = range(STEP_SIZE) if self.config.combiner_form == "diagonal" else [0]
+            blocks = [([d], list(range(d, z_np.shape[1], STEP_SIZE))) for d in outs]
+        prec = self.precision
+        if prec is None:
+            prec = np.stack([self.config.prior_steps * np.eye(len(c) + 1) for _, c in blocks])
+        prec2 = np.empty_like(prec)
+        for i, (r, c) in enumerate(blocks):
+            phi = np.concatenate([z_np[:, c], np.ones((len(z_np), 1))], axis=1)
+            w = np.concatenate([weight[np.ix_(r, c)], bias[r, None]], axis=1)
+            w2, prec2[i] = bayes_linear_update(w, prec[i], phi, y[:, r])
+            weight[np.ix_(r, c)], bias[r] = w2[:, :-1], w2[:, -1]
+        if not (np.isfinite(weight).all() and np.isfinite(prec2).all()):
+            return "non-finite combiner"
+        with torch.no_grad():
+            self.combiner.weight.copy_(torch.from_numpy(weight))
+            self.combiner.bias.copy_(torch.from_numpy(bias))
+        self.precision = prec2
+        return ""
+
+    def _fit_new_user(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
+        """``bayes``: SGD on the new-user model's own one-step MSE (as ``scratch``)."""
+        params = list(self.new_user.parameters())
+
+        def loss() -> torch.Tensor:
+            l2 = 0.5 * self.config.l2 * sum((p**2).sum() for p in params)
+            return _masked_mse(self.new_user(tx)[0], ty, tm) + l2
+
+        return self._sgd(params, loss)
+
+    def _saved(self) -> Any:
+        return (*super()._saved(), None if self.precision is None else self.precision.copy())
+
+    def _restore(self, saved: Any) -> None:
+        super()._restore(saved)
+        self.precision = saved[2]
+
+    def weights(self) -> np.ndarray:
+        """``(M [+1],)``: the combiner's mean absolute weight on each member (the
+        experts, then the new-user model), over the member's whole 3 x 3 block (a fresh
+        combiner gives ``1 / (3M)`` to each expert: ``1 / M`` on the diagonal only)."""
+        w = self.combiner.weight.detach().abs().numpy()
+        k = w.shape[1] // STEP_SIZE
+        return np.array([w[:, i * STEP_SIZE : (i + 1) * STEP_SIZE].mean() for i in range(k)])
+
+    def modules(self) -> dict[str, nn.Module]:
+        mods: dict[str, nn.Module] = {"combiner": self.combiner, "new_user": self.new_user}
+        for i, e in enumerate(self.expert_models):
+            mods[f"expert{i}"] = e.net
+        return mods
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = super().arrays()
+        for i, e in enumerate(self.expert_models):
+            for k in ("in_mean", "in_std", "out_mean", "out_std"):
+                out[f"expert{i}_{k}"] = getattr(e, k)
+        if self.precision is not None:
+            out["combiner_precision"] = self.precision.copy()
+        return out
+
+    @classmethod
+    def from_arrays(
+        cls, spec: FeatureSpec, config: dict[str, Any], arrays: dict[str, np.ndarray]
+    ) -> DynamicsModel:
+        n = int(config.get("n_experts", 0))
+        m = cls(spec, _scheme_config(config.get("scheme", {})), n)
+        m.expert_names = list(config.get("expert_names", m.expert_names))
+        n_in = STEP_SIZE * (n + (1 if cls.with_new_user else 0))
+        m.combiner = nn.Linear(max(n_in, STEP_SIZE), STEP_SIZE)
+        m.load_arrays(arrays)
+        for i, e in enumerate(m.expert_models):
+            for k in ("in_mean", "in_std", "out_mean", "out_std"):
+                setattr(e, k, np.asarray(arrays[f"expert{i}_{k}"], dtype=np.float32))
+        if "combiner_precision" in arrays:
+            m.precision = np.array(arrays["combiner_precision"], dtype=np.float64)
+        return m
+
+    # ------------------------------------------------------------------ step interface
+    def _members(self) -> list[DynamicsModel | None]:
+        return [*self.expert_models, None] if self.with_new_user else list(self.expert_models)
+
+    def initial_state(self, batch: int) -> State:
+        st: list[np.ndarray] = []
+        for e in self.expert_models:
+            st += list(e.initial_state(batch))
+        if self.with_new_user:
+            z = np.zeros((batch, 1, 50), dtype=np.float32)
+            st += [z, z.copy()]
+        return tuple(st)
+
+    def _new_user_model(self) -> LSTMModel:
+        return _view(self, self.new_user, 1, 50)
+
+    def _split(self, state: State) -> list[State]:
+        return [tuple(state[2 * i : 2 * i + 2]) for i in range(len(state) // 2)]
+
+    def step(self, inputs: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+        x = self.check_inputs(inputs)
+        st = self.stacked_weights() if self.stacked else None
+        if st is not None:
+            return self._step_stacked(st, x, state)
+        return self._step_members(x, state)
+
+    # The stacked step. When every member (the experts, then the new-user model) is a
+    # 1-layer LSTM of one hidden size H with a linear head, the n members' step is one
+    # product of the stacked input weights with the inputs (each member's input
+    # standardization folded into its weights and bias), one batched product of the n
+    # recurrent matrices with the n hidden states, the gates' activations in place and
+    # one product of an output matrix that folds the members' heads, their output units,
+    # the scheme's units and the combiner (all folded in float64, then float32).
+    # Everything is feature-major (features x batch), as in LSTMModel.step; the new state
+    # is returned as batch-first views of two n x H x B arrays, and a state that is the
+    # very tuple the previous step returned is read from those arrays without a copy.
+    #
+    # The folded weights are cached under a key made of the identity and the version
+    # counter (``Tensor._version``, bumped by every in-place change: optimizer steps,
+    # ``copy_`` when an update is undone, ``load_state_dict``) of every parameter of the
+    # members and the combiner, and of the bytes of every member's and the scheme's units:
+    # any change of the weights or the units, or of the members themselves, rebuilds it.
+    # (A write through ``.data``, which bypasses the version counter, is not seen.)
+
+    def _stack_members(self) -> list[tuple[LSTMNet, tuple[np.ndarray, ...]]] | None:
+        """``(net, (in_mean, in_std, out_mean, out_std))`` of every member, or None when
+        they cannot be stacked (none, more than one layer, sizes that differ)."""
+        members: list[tuple[LSTMNet, tuple[np.ndarray, ...]]] = []
+        for e in self.expert_models:
+            if not isinstance(e, LSTMModel):
+                return None
+            members.append((e.net, (e.in_mean, e.in_std, e.out_mean, e.out_std)))
+        if self.with_new_user:
+            units = (self.in_mean, self.in_std, self.out_mean, self.out_std)
+            members.append((self.new_user, units))
+        if not members:
+            return None
+        hidden = members[0][0].lstm.hidden_size
+        for net, _ in members:
+            lstm, head = net.lstm, net.head
+            if not (
+                isinstance(lstm, nn.LSTM)
+                and isinstance(head, nn.Linear)
+                and lstm.num_layers == 1
+                and lstm.hidden_size == hidden
+                and lstm.input_size == self.input_size
+                and lstm.bias
+                and not lstm.bidirectional
+                and lstm.proj_size == 0
+                and head.in_features == hidden
+                and head.out_features == STEP_SIZE
+                and head.bias is not None
+            ):
+                return None
+        if self.combiner.in_features != STEP_SIZE * len(members):
+            return None
+        return members
+
+    def _stack_key(self) -> tuple[tuple[object, ...], list[object]]:
+        """What the stacked weights are folded from: the identity of every member, its
+        net, the net's modules and their parameters, each parameter's version, the bytes
+        of every member's units and the scheme's; cheap to make (it is made every step).
+        Also the objects whose identities it holds (kept with the cache, so that none of
+        those identities can be reused by another object while it is kept)."""
+        key: list[object] = [
+            self.in_mean.tobytes(),
+            self.in_std.tobytes(),
+            self.out_mean.tobytes(),
+            self.out_std.tobytes(),
+        ]
+        mods: list[nn.Module] = [self.combiner]
+        refs: list[object] = [*self.expert_models, self.new_user]
+        for e in self.expert_models:
+            net = getattr(e, "net", None)
+            key += (id(e), id(net))
+            refs.append(net)
+            for u in (e.in_mean, e.in_std, e.out_mean, e.out_std):
+                key.append(u.tobytes() if isinstance(u, np.ndarray) else u)
+            if isinstance(net, nn.Module):
+                mods += [m for m in net._modules.values() if m is not None]
+        if self.with_new_user:
+            key.append(id(self.new_user))
+            mods += [m for m in self.new_user._modules.values() if m is not None]
+        refs += mods
+        for mod in mods:
+            key.append(id(mod))
+            for t in mod._parameters.values():
+                key += (id(t), None if t is None else t._version)
+                refs.append(t)
+        return tuple(key), refs
+
+    def stacked_weights(self) -> Stacked | None:
+        """The members' weights folded for the stacked step (:class:`Stacked`), rebuilt
+        when a weight changed; None when the members cannot be stacked (they must be
+        one-layer LSTMs of one size)."""
+        key, refs = self._stack_key()
+        if self._stack is None or self._stack[0] != key:
+            members = self._stack_members()
+            folded = None
+            if members is not None:
+                folded = _fold(members, self.combiner, self.out_mean, self.out_std)
+            self._stack = (key, refs, folded)
+        return self._stack[2]
+
+    def _step_stacked(self, st: Stacked, x: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+        n, hh, b = st.n, st.hidden, x.shape[0]
+        if len(state) != 2 * n or any(s.shape != (b, 1, hh) for s in state):
+            raise ModelError(
+                f"{self.name}: the state must be {2 * n} arrays of {b} x 1 x {hh}, not "
+                f"{', '.join('x'.join(map(str, np.shape(s))) for s in state)}"
+            )
+        last = self._stack_last
+        if (
+            last is not None
+            and len(last[0]) == len(state)
+            and all(a is s for a, s in zip(last[0], state, strict=True))
+        ):
+            h0, c0 = last[1], last[2]
+        else:
+            h0 = np.empty((n, hh, b), dtype=np.float32)
+            c0 = np.empty((n, hh, b), dtype=np.float32)
+            for i in range(n):
+                h0[i] = state[2 * i][:, 0, :].T
+                c0[i] = state[2 * i + 1][:, 0, :].T
+        h_new = np.empty((n, hh, b), dtype=np.float32)
+        c_new = np.empty((n, hh, b), dtype=np.float32)
+        d = x.shape[1]
+        x1 = np.empty((d + 1, b), dtype=np.float32)  # [x^T; 1]: the bias is a column
+        x1[:d] = x.T
+        x1[d] = 1.0
+        with torch.inference_mode():
+            g = torch.mm(st.w_in, torch.from_numpy(x1)).view(n, 4 * hh, b)
+            g.baddbmm_(st.w_hh, torch.from_numpy(h0))
+            g4 = g.view(n, 4, hh, b)
+            g4[:, :2].sigmoid_()
+            gi, gf, gc, go = g4.unbind(1)  # PyTorch's gate order: input, forget, cell, output
+            gc.tanh_()
+            go.sigmoid_()
+            c = torch.from_numpy(c_new)
+            torch.mul(gf, torch.from_numpy(c0), out=c)
+            c.addcmul_(gi, gc)
+            h = torch.from_numpy(h_new)
+            torch.tanh(c, out=h)
+            h.mul_(go)
+            y = torch.addmm(st.b_out, st.w_out, h.view(n * hh, b))  # 3 x B, normalized
+        hs = h_new.transpose(0, 2, 1)[:, :, None]  # n x B x 1 x H views
+        cs = c_new.transpose(0, 2, 1)[:, :, None]
+        out = tuple(a for hc in zip(hs, cs, strict=True) for a in hc)
+        self._stack_last = (out, h_new, c_new)
+        return y.numpy().T.astype(np.float64) * self.out_std + self.out_mean, out
+
+    def _step_members(self, x: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+        """One step of each member after the other, then the combiner (the reference)."""
+        parts, new = self._split(state), []
+        outs = []
+        for e, st in zip(self.expert_models, parts, strict=False):
+            p, s2 = e.step(x, st)
+            outs.append(self.norm_out(p))
+            new += list(s2)
+        if self.with_new_user:
+            nu = self._new_user_model()
+            p, s2 = nu.step(x, parts[-1])
+            outs.append(self.norm_out(p))
+            new += list(s2)
+        z = np.concatenate(outs, axis=1) if outs else np.zeros((len(x), 0), np.float32)
+        with torch.inference_mode():
+            y = self.combiner(self._members_out(torch.from_numpy(z))).numpy()
+        return y.astype(np.float64) * self.out_std + self.out_mean, tuple(new)
+
+    def predict_sequence(
+        self, inputs: np.ndarray, state: State | None = None
+    ) -> tuple[np.ndarray, State]:
+        b = inputs.shape[0]
+        st = self.initial_state(b) if state is None else state
+        parts, new, outs = self._split(st), [], []
+        x = np.asarray(inputs, dtype=np.float32)
+        for e, s in zip(self.expert_models, parts, strict=False):
+            p, s2 = e.predict_sequence(x, s)
+            outs.append(self.norm_out(p))
+            new += list(s2)
+        if self.with_new_user:
+            p, s2 = self._new_user_model().predict_sequence(x, parts[-1])
+            outs.append(self.norm_out(p))
+            new += list(s2)
+        z = np.concatenate(outs, axis=-1) if outs else np.zeros((*x.shape[:2], 0), np.float32)
+        with torch.inference_mode():
+            y = self.combiner(self._members_out(torch.from_numpy(z))).numpy()
+        return y.astype(np.float64) * self.out_std + self.out_mean, tuple(new)
+
+    def warmup(self, inputs: np.ndarray, state: State | None = None) -> State:
+        return self.predict_sequence(inputs, state)[1]
+
+
+class ExpertsNS(Experts):
+    """Weighted experts without the new-user model."""
+
+    name = "experts_ns"
+    with_new_user = False
+
+
+@dataclass(frozen=True)
+class Stacked:
+    """The members of :class:`Experts` folded for the stacked step (see ``Experts.step``)."""
+
+    n: int
+    """Members."""
+    hidden: int
+    """Units of each member's LSTM."""
+    w_in: torch.Tensor
+    """``4Hn x (D + 1)``: every member's input weights, its input standardization folded
+    in, and its biases (both of them and the standardization's shift) as the last column."""
+    w_hh: torch.Tensor
+    """``n x 4H x H``: the recurrent weights."""
+    w_out: torch.Tensor
+    """``3 x Hn``: heads, output units and combiner, to the scheme's normalized output."""
+    b_out: torch.Tensor
+    """``3 x 1``."""
+
+
+def _fold(
+    members: list[tuple[LSTMNet, tuple[np.ndarray, ...]]],
+    combiner: nn.Linear,
+    out_mean: np.ndarray,
+    out_std: np.ndarray,
+) -> Stacked:
+    """The stacked weights of ``members`` (each ``(net, (in_mean, in_std, out_mean,
+    out_std))``) and the combiner, the scheme's output units ``out_mean``, ``out_std``.
+
+    A member computes its gates from ``(x[:3] - im) / is`` and the rest of ``x``: its
+    first three input columns are divided by ``is`` and ``W[:, :3] @ (im / is)`` leaves
+    its bias. Its prediction ``(Wh h + bh) * os + om`` enters the combiner in the scheme's
+    units, ``z = (os / OS) (Wh h + bh) + (om - OM) / OS``, so the combiner's block ``C``
+    of the member gives ``C diag(os / OS) Wh`` on its hidden state and
+    ``C ((os / OS) bh + (om - OM) / OS)`` added to the combiner's bias."""
+
+    def f64(t: object) -> np.ndarray:
+        assert isinstance(t, torch.Tensor)
+        return t.detach().cpu().double().numpy()
+
+    def f32(a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+
+    om_s, os_s = out_mean.astype(np.float64), out_std.astype(np.float64)
+    cw, cb = f64(combiner.weight), f64(combiner.bias).copy()
+    w_in, w_hh, w_out = [], [], []
+    for m, (net, (im, is_, om, os_)) in enumerate(members):
+        lstm, head = net.lstm, net.head
+        w = f64(lstm.weight_ih_l0).copy()
+        b = f64(lstm.bias_ih_l0) + f64(lstm.bias_hh_l0)
+        inv = 1.0 / is_.astype(np.float64)
+        b -= w[:, :STEP_SIZE] @ (im.astype(np.float64) * inv)
+        w[:, :STEP_SIZE] *= inv
+        w_in.append(np.concatenate([w, b[:, None]], axis=1))
+        w_hh.append(f64(lstm.weight_hh_l0))
+        c = cw[:, STEP_SIZE * m : STEP_SIZE * (m + 1)]
+        scale = os_.astype(np.float64) / os_s
+        w_out.append(c @ (scale[:, None] * f64(head.weight)))
+        cb += c @ (scale * f64(head.bias) + (om.astype(np.float64) - om_s) / os_s)
+    return Stacked(
+        n=len(members),
+        hidden=members[0][0].lstm.hidden_size,
+        w_in=f32(np.concatenate(w_in)),
+        w_hh=f32(np.stack(w_hh)),
+        w_out=f32(np.concatenate(w_out, axis=1)),
+        b_out=f32(cb[:, None]),
+    )
+
+
+# ---------------------------------------------------------------------------- helpers
