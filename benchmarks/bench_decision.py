@@ -24,25 +24,20 @@ figures). One PyTorch / BLAS thread.
 
 from __future__ import annotations
 
-import argparse
 import cProfile
-import os
 import pstats
 import time
-from pathlib import Path
 from typing import Any
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"
+from _common import one_thread, parser, write_result
 
-from _common import write_result  # noqa: E402
+one_thread()
 
 TARGET_MS = 10.0
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap = parser(__doc__)
     ap.add_argument("--seed", type=int, default=1000, help="root seed of the walkers")
     ap.add_argument("--walkers", type=int, default=100, help="PING walkers deciding together")
     ap.add_argument("--users", type=int, default=9, help="cohort users (experts)")

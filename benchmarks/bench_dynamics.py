@@ -22,17 +22,15 @@ threads pinned to 1 before numpy and torch load):
 
 from __future__ import annotations
 
-import argparse
 import os
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"
+from _common import one_thread, parser, write_result
 
-from _common import write_result  # noqa: E402
+one_thread()
 
 FIT_TARGET_S = 30.0
 ROLLOUT_TARGET_MS = 80.0
@@ -40,8 +38,7 @@ USER_MINUTES = 13.0
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap = parser(__doc__)
     ap.add_argument("--seed", type=int, default=0, help="cohort and window-sampling seed")
     ap.add_argument("--cohort", type=Path, default=None, help="an existing cohort folder")
     ap.add_argument("--user", default=None, help="the user to fit (default: ~13 min of walking)")

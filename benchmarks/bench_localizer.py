@@ -11,20 +11,15 @@ thread: OMP/MKL/OpenBLAS threads are pinned to 1 before numpy loads.
 
 from __future__ import annotations
 
-import argparse
-import os
 import time
-from pathlib import Path
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"
+from _common import one_thread, parser, write_result
 
-from _common import write_result  # noqa: E402
+one_thread()
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap = parser(__doc__)
     ap.add_argument("--particles", type=int, default=500)
     ap.add_argument("--repeats", type=int, default=3, help="timing passes over all frames")
     ap.add_argument("--seeds", type=int, default=5, help="seeds per route for the error")

@@ -29,17 +29,14 @@ cProfile and prints where their time goes (not in the figures).
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import time
-from pathlib import Path
 from typing import Any
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"
+from _common import one_thread, parser, write_result
 
-from _common import write_result  # noqa: E402
+one_thread()
 
 DECISION_TARGET_MS = 100.0
 RATIO_TARGET = 1.3
@@ -48,8 +45,7 @@ HISTORY_STEPS = 20
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap = parser(__doc__)
     ap.add_argument("--seed", type=int, default=0, help="cohort, walk and planner seed")
     ap.add_argument("--users", type=int, default=8, help="simulated users (one expert each)")
     ap.add_argument("--expert-updates", type=int, default=50, help="SGD updates per expert")

@@ -24,25 +24,20 @@ its wall time x workers / decisions, which also counts the walking).
 
 from __future__ import annotations
 
-import argparse
 import math
-import os
 import time
 from dataclasses import replace
-from pathlib import Path
 from typing import Any
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"
+from _common import one_thread, parser, write_result
 
-from _common import write_result  # noqa: E402
+one_thread()
 
 METRICS = ("reward", "on_path_fraction", "large_deviations", "n_instructions", "arrived")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap = parser(__doc__)
     ap.add_argument("--seed", type=int, default=1000, help="root seed of the walkers")
     ap.add_argument("--compare", type=int, default=24, help="walkers run both ways")
     ap.add_argument("--trials", type=int, default=100, help="walkers of the full evaluation")

@@ -8,18 +8,15 @@ turns, landmarks and waypoints). Single-threaded Python.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
-from pathlib import Path
 
-from _common import shared_data_dir, write_result
+from _common import parser, shared_data_dir, write_result
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap = parser(__doc__)
     ap.add_argument("--queries", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()

@@ -10,21 +10,16 @@ built once, before timing) and the instruction drawing are timed apart from the 
 
 from __future__ import annotations
 
-import argparse
 import math
-import os
 import time
-from pathlib import Path
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"
+from _common import one_thread, parser, write_result
 
-from _common import write_result  # noqa: E402
+one_thread()
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/out"))
+    ap = parser(__doc__)
     ap.add_argument("--walkers", type=int, default=50)
     ap.add_argument("--seconds", type=float, default=120.0, help="simulated per walker")
     ap.add_argument("--dt", type=float, default=0.1)
