@@ -22,7 +22,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    from pingnav.data.cohort import CohortConfig, generate_cohort
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
 
     t = time.perf_counter()
     _, metrics = generate_cohort(CohortConfig(seed=args.seed))

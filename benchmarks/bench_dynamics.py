@@ -61,13 +61,13 @@ def main() -> None:
     torch.set_num_interop_threads(1)
 
     from pingnav.building.default import default_building
-    from pingnav.data.cohort import CohortConfig, generate_cohort
     from pingnav.data.schema import Dataset, load_dataset, save_dataset
     from pingnav.dynamics.base import DynamicsModel, make_model
     from pingnav.dynamics.evaluate import make_windows
     from pingnav.dynamics.rollout import rollout_from, warm_start
     from pingnav.dynamics.spec import FeatureSpec, SurroundingsEncoder
     from pingnav.dynamics.transitions import build_transitions
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
 
     plan = default_building()
 

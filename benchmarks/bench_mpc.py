@@ -68,11 +68,11 @@ def main() -> None:
 
     from pingnav.building.default import ROUTES, default_building
     from pingnav.building.route import plan_route
-    from pingnav.data.cohort import CohortConfig, generate_cohort
     from pingnav.dynamics.base import DynamicsModel, repeat_state
     from pingnav.dynamics.rollout import Cursor, History, rollout_from, warm_start
     from pingnav.dynamics.spec import FeatureSpec, SurroundingsEncoder
     from pingnav.dynamics.transitions import build_transitions
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
     from pingnav.experiments.simulate import SimulateConfig, simulate_walk
     from pingnav.mdp.reward import RouteReward
     from pingnav.mdp.vocabulary import (

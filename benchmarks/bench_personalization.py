@@ -30,10 +30,10 @@ torch.set_num_threads(1)
 
 def main() -> None:
     from pingnav.building.default import default_building
-    from pingnav.data.cohort import CohortConfig, generate_cohort
     from pingnav.data.schema import Dataset, load_dataset
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
     from pingnav.experiments.adaptation import stream_batches
     from pingnav.personalization.schemes import (
         SchemeConfig,

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from pingnav.cli import main
-from pingnav.data.cohort import CohortConfig, generate_cohort
 from pingnav.data.schema import save_dataset
 from pingnav.dynamics.spec import FeatureSpec
 from pingnav.dynamics.transitions import build_transitions
+from pingnav.engine.cohort import CohortConfig, generate_cohort
 from pingnav.experiments.adaptation import AdaptationError, split_user, stream_batches
 from pingnav.personalization.schemes import SCHEME_NAMES
 

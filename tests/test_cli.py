@@ -143,8 +143,8 @@ def test_walkers_calibrate(
 
 
 def test_analyze_on_a_small_cohort(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pingnav.data.cohort import CohortConfig, generate_cohort
     from pingnav.data.schema import save_dataset
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
 
     ds, _ = generate_cohort(CohortConfig(n_users=3, guide_dog_users=0, routes=("route1", "route2")))
     save_dataset(ds, tmp_path / "ds")

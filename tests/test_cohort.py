@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 
 from pingnav.cli import main
-from pingnav.data.cohort import CohortConfig, generate_cohort
 from pingnav.data.schema import load_dataset, save_dataset
+from pingnav.engine.cohort import CohortConfig, generate_cohort
 from pingnav.simulation import WalkConfig
 
 SMALL = CohortConfig(

@@ -311,7 +311,7 @@ def test_known_answers_on_synthetic_users(tmp_path: Path) -> None:
 
 
 def test_small_cohort_writes_every_output(tmp_path: Path) -> None:
-    from pingnav.data.cohort import CohortConfig, generate_cohort
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
 
     ds, _ = generate_cohort(CohortConfig(n_users=3, routes=("route1",), repeats=1))
     out = tmp_path / "formative"

@@ -26,11 +26,11 @@ from pingnav.agent import AgentConfig, PINGAgent
 from pingnav.building.default import ROUTES, default_building
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route, plan_route
-from pingnav.data.cohort import CohortConfig, generate_cohort
 from pingnav.dynamics.base import DynamicsModel, State, make_model
 from pingnav.dynamics.rollout import Cursor, History, rollout_from, warm_start
 from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec
 from pingnav.dynamics.transitions import TransitionSet, build_transitions
+from pingnav.engine.cohort import CohortConfig, generate_cohort
 from pingnav.mdp.actions import ENCODING_SIZE, Instruction
 from pingnav.mdp.reward import RewardConfig, RouteReward
 from pingnav.mdp.state import Pose

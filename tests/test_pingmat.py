@@ -9,9 +9,9 @@ import pytest
 import scipy.io
 
 from pingnav.cli import main
-from pingnav.data.cohort import CohortConfig, generate_cohort
 from pingnav.data.pingmat import export_pingmat, import_pingmat
 from pingnav.data.schema import DatasetError, load_dataset, save_dataset
+from pingnav.engine.cohort import CohortConfig, generate_cohort
 from pingnav.simulation import WalkConfig
 
 
@@ -77,8 +77,8 @@ def test_bad_files(tmp_path: Path) -> None:
 def test_round_trip_keeps_every_sample(tmp_path: Path) -> None:
     """export pingmat then import pingmat: the same number of samples in every walk (the
     last log samples after a walk's last whole second used to be lost)."""
-    from pingnav.data.cohort import CohortConfig, generate_cohort
     from pingnav.data.pingmat import export_pingmat, import_pingmat
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
 
     ds, _ = generate_cohort(CohortConfig(n_users=1, guide_dog_users=0, routes=("route1",)))
     export_pingmat(ds, tmp_path / "data.mat")

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from pingnav.cli import main
-from pingnav.data.cohort import CohortConfig, generate_cohort
 from pingnav.data.schema import (
     Dataset,
     UserInfo,
@@ -22,6 +21,7 @@ from pingnav.data.schema import (
 )
 from pingnav.dynamics.base import MODEL_NAMES
 from pingnav.dynamics.transitions import build_transitions
+from pingnav.engine.cohort import CohortConfig, generate_cohort
 from pingnav.experiments.datasets import open_dataset
 from pingnav.experiments.prediction import (
     PredictionConfig,

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pingnav.data.cohort import CohortConfig, generate_cohort
 from pingnav.dynamics.transitions import build_transitions
+from pingnav.engine.cohort import CohortConfig, generate_cohort
 from pingnav.errors import PingnavError
 from pingnav.experiments.prediction import PredictionConfig, folds_loo, run_fold, spec_for
 from pingnav.experiments.runner import LocalRunner, RunnerError, make_runner

@@ -15,8 +15,8 @@ import pytest
 
 from pingnav.building.default import default_building
 from pingnav.cli import main
-from pingnav.data.cohort import CohortConfig, generate_cohort
 from pingnav.dynamics.transitions import build_transitions
+from pingnav.engine.cohort import CohortConfig, generate_cohort
 from pingnav.experiments.navigation import NavigationConfig
 from pingnav.experiments.prediction import PredictionConfig, spec_for
 from pingnav.experiments.runner import LocalRunner

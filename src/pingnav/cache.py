@@ -96,10 +96,10 @@ def cached_cohort(
     root: Path | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Any:
-    """The simulated cohort of ``config`` (a :class:`~pingnav.data.cohort.CohortConfig`),
+    """The simulated cohort of ``config`` (a :class:`~pingnav.engine.cohort.CohortConfig`),
     generated once and then loaded from the cache. Returns ``(dataset, folder, reused)``."""
-    from pingnav.data.cohort import generate_cohort
     from pingnav.data.schema import load_dataset, save_dataset
+    from pingnav.engine.cohort import generate_cohort
 
     def build(folder: Path) -> None:
         ds, metrics = generate_cohort(config, progress=progress)

@@ -582,8 +582,8 @@ def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> 
 
     from tqdm import tqdm
 
-    from pingnav.data.cohort import CohortConfig, generate_cohort
     from pingnav.data.schema import save_dataset
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
     from pingnav.fsio import plain, write_json_atomic
 
     cfg = CohortConfig(seed=seed, n_users=n_users, guide_dog_users=1 if n_users >= 2 else 0)

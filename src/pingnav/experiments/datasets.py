@@ -52,7 +52,7 @@ def open_dataset(
         return ds, None, {"source": str(root), "groups": list(weallwalk_groups)}
     if name == "cohort":
         from pingnav.building.default import default_building
-        from pingnav.data.cohort import CohortConfig, generate_cohort
+        from pingnav.engine.cohort import CohortConfig, generate_cohort
 
         ds, _ = generate_cohort(CohortConfig(seed=seed))
         return ds, default_building(), {"source": f"generated cohort, seed {seed}"}

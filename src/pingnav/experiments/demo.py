@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from pingnav.data.cohort import CohortConfig
+from pingnav.engine.cohort import CohortConfig
 from pingnav.errors import PingnavError
 from pingnav.fsio import plain, write_json_atomic, write_with
 from pingnav.planning.mpc import MPCConfig
@@ -215,11 +215,11 @@ def adaptation_curve(
     """The experts model's prediction error on ``test_log`` (a walk of the same user it
     never learned from) before and after each of ``batches`` (the online updates)."""
     from pingnav.building.default import default_building
-    from pingnav.data.cohort import walk_from_log
     from pingnav.data.schema import Dataset, UserInfo, resample
     from pingnav.dynamics.evaluate import make_windows, window_errors
     from pingnav.dynamics.spec import SurroundingsEncoder
     from pingnav.dynamics.transitions import build_transitions
+    from pingnav.engine.cohort import walk_from_log
     from pingnav.experiments.navigation import fresh_experts
 
     plan = default_building()

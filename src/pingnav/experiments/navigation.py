@@ -442,9 +442,9 @@ def train_models(
     parallel by ``runner`` (default: ``cfg.workers`` processes), one model per fold."""
     from pingnav.building.default import default_building
     from pingnav.cache import cached_cohort
-    from pingnav.data.cohort import CohortConfig
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
+    from pingnav.engine.cohort import CohortConfig
     from pingnav.personalization.schemes import SchemeConfig, cluster_users, make_scheme
 
     out: dict[str, Any] = {}

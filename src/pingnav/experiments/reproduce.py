@@ -268,7 +268,7 @@ class _Stage:
 
 
 def _cohort_config(cfg: ReproduceConfig) -> Any:
-    from pingnav.data.cohort import CohortConfig
+    from pingnav.engine.cohort import CohortConfig
 
     if cfg.quick:
         return CohortConfig(seed=cfg.seed, n_users=QUICK_COHORT_USERS, guide_dog_users=1)

@@ -382,7 +382,7 @@ def _warm_cohort(cfg: Any) -> None:
     if set(cfg.policies) <= {"navcog"}:
         return
     from pingnav.cache import cached_cohort
-    from pingnav.data.cohort import CohortConfig
+    from pingnav.engine.cohort import CohortConfig
 
     n = cfg.cohort_users
     cached_cohort(CohortConfig(seed=cfg.cohort_seed, n_users=n, guide_dog_users=min(1, n - 1)))

@@ -21,8 +21,13 @@ import numpy as np
 from pingnav.building.default import ROUTES, default_building
 from pingnav.building.route import plan_route
 from pingnav.data.schema import Dataset, UserInfo, Walk, instructions_frame, resample, samples_frame
+from pingnav.engine.walk import GuidedWalk, WalkConfig, WalkLog
 from pingnav.mdp.state import Pose
-from pingnav.simulation import WalkConfig, WalkLog, run_guided_walk
+from pingnav.planning.navcog import NavCogPolicy
+from pingnav.sensing.particle_filter import Localizer
+from pingnav.sensing.phone import PhoneSensors, SensorConfig
+from pingnav.walkers.profile import sample_profile
+from pingnav.walkers.walker import Walker, shared_rasters
 
 
 @dataclass(frozen=True)
@@ -51,12 +56,6 @@ def generate_cohort(
     cfg: CohortConfig, progress: Callable[[int, int], None] | None = None
 ) -> tuple[Dataset, dict[str, Any]]:
     """Simulate the cohort; returns the dataset and summary metrics."""
-    from pingnav.planning.navcog import NavCogPolicy
-    from pingnav.sensing.particle_filter import Localizer
-    from pingnav.sensing.phone import PhoneSensors, SensorConfig
-    from pingnav.walkers.profile import sample_profile
-    from pingnav.walkers.walker import Walker, shared_rasters
-
     plan = default_building()
     rasters = shared_rasters(plan)
     routes = {name: plan_route(plan, *ROUTES[name]) for name in dict.fromkeys(cfg.routes)}
@@ -87,7 +86,7 @@ def generate_cohort(
                 walker = Walker(plan, profile, start, np.random.default_rng(sw), rasters=rasters)
                 sensors = PhoneSensors(plan, sensor_cfg, np.random.default_rng(ss))
                 loc = Localizer(plan, sensor_cfg, np.random.default_rng(sl), start=start)
-                log = run_guided_walk(plan, route, walker, NavCogPolicy(), sensors, loc, cfg.walk)
+                log = GuidedWalk(plan, route, walker, sensors, loc, NavCogPolicy(), cfg.walk).run()
                 wid = f"{uid}-w{k}-{name}"
                 walks.append(walk_from_log(log, wid, uid, name))
                 errors.append(float(log.metrics["localization_error_mean_m"]))
