@@ -17,13 +17,11 @@ import functools
 import hashlib
 import json
 import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pingnav.fsio import plain, write_json_atomic
+from pingnav.fsio import atomic_dir, plain, write_json_atomic
 
 
 def cache_root() -> Path:
@@ -72,20 +70,12 @@ def cached_dir(
     final = base / key
     if not fresh and (final / "key.json").is_file():
         return final, True
-    base.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=base))
-    try:
+    with atomic_dir(final) as tmp:
         build(tmp)
         write_json_atomic(
             tmp / "key.json",
             {"kind": kind, "code": code_version(), "config": plain(config, nan_as_none=True)},
         )
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return final, False
 
 

@@ -148,11 +148,52 @@ def output_dir(
 
 
 @contextmanager
-def atomic_path(target: str | Path) -> Iterator[Path]:
+def atomic_dir(target: str | Path, *, durable: bool = False) -> Iterator[Path]:
+    """Yield a new temporary sibling folder of ``target``; on success move it over
+    ``target`` (an old folder there is replaced whole, :func:`replace_dir`); on any failure
+    remove it, so ``target`` stays as it was. With ``durable``, the files directly in the
+    folder are flushed to disk (fsync) before the rename."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        yield tmp
+        if durable:
+            for f in tmp.iterdir():
+                if f.is_file():
+                    _fsync_file(f)
+        replace_dir(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _fsync_file(path: Path) -> None:
+    with path.open("rb") as fh:
+        os.fsync(fh.fileno())
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (where the OS allows opening folders)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def atomic_path(target: str | Path, *, durable: bool = False) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; rename it to ``target`` on success.
 
     The temporary path keeps the target's suffix, so writers that choose a format by
-    suffix (matplotlib's ``savefig``) work unchanged.
+    suffix (matplotlib's ``savefig``) work unchanged. With ``durable``, the file is
+    flushed to disk (fsync) before the rename and the rename after it.
     """
     target = Path(target)
     made = _make_parents(target.parent)
@@ -169,7 +210,11 @@ def atomic_path(target: str | Path) -> Iterator[Path]:
         yield tmp_path
         if tmp_path.exists():  # mkstemp makes it private: give it the usual permissions
             os.chmod(tmp_path, 0o666 & ~_umask())
+            if durable:
+                _fsync_file(tmp_path)
         os.replace(tmp_path, target)
+        if durable:
+            _fsync_dir(target.parent)
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         _remove_made(made)

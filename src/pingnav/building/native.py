@@ -45,7 +45,7 @@ from pingnav.building.model import (
     as_multipolygon,
 )
 from pingnav.errors import MapError
-from pingnav.fsio import write_text_atomic
+from pingnav.fsio import plain, write_text_atomic
 
 FORMAT = "pingnav-map"
 VERSION = 1
@@ -112,7 +112,7 @@ def plan_to_geojson(plan: FloorPlan) -> dict[str, Any]:
             "format": FORMAT,
             "version": VERSION,
             "name": plan.name,
-            "provenance": _jsonable(plan.provenance),
+            "provenance": plain(plan.provenance),
         },
         "features": feats,
     }
@@ -375,7 +375,3 @@ def _lists(obj: Any) -> Any:
     if isinstance(obj, int) and not isinstance(obj, bool):
         return float(obj)
     return obj
-
-
-def _jsonable(obj: Any) -> Any:
-    return json.loads(json.dumps(obj, allow_nan=False, default=str))

@@ -24,9 +24,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
-import shutil
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from pingnav.errors import PingnavError
-from pingnav.fsio import replace_dir
+from pingnav.fsio import atomic_dir, plain
 from pingnav.mdp.actions import (
     DIRECTIONS,
     INSTRUCTION_TYPES,
@@ -216,9 +213,7 @@ def save_dataset(ds: Dataset, folder: str | Path) -> Path:
     """Write ``ds`` to ``folder`` atomically (a temporary folder beside it, then a rename;
     an existing dataset folder there is replaced only once the new one is complete)."""
     folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-    try:
+    with atomic_dir(folder, durable=True) as tmp:
         samples = (
             pd.concat([w.samples for w in ds.walks], ignore_index=True)
             if ds.walks
@@ -256,15 +251,8 @@ def save_dataset(ds: Dataset, folder: str | Path) -> Path:
             "assumptions": ds.assumptions,
         }
         (tmp / "manifest.json").write_text(
-            json.dumps(manifest, indent=2, allow_nan=False, default=_json_default), encoding="utf-8"
+            json.dumps(plain(manifest), indent=2, allow_nan=False), encoding="utf-8"
         )
-        for f in tmp.iterdir():
-            with f.open("rb") as fh:
-                os.fsync(fh.fileno())
-        replace_dir(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return folder
 
 
@@ -496,12 +484,6 @@ def _check_instructions(df: pd.DataFrame, path: Path) -> None:
                 file=path,
                 item=f"row {r}",
             )
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
 
 
 # ---------------------------------------------------------------------------- resampling
