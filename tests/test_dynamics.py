@@ -27,6 +27,7 @@ from pingnav.dynamics.base import (
 from pingnav.dynamics.baselines import KALMAN_GRID, Kalman, Linear, LinearConfig
 from pingnav.dynamics.contract import ModelContractError, check_model, make_inputs
 from pingnav.dynamics.evaluate import make_windows, predict_windows, window_errors
+from pingnav.dynamics.registry import KINDS
 from pingnav.dynamics.rollout import rollout, warm_start
 from pingnav.dynamics.spec import FeatureSpec, ModelError
 from pingnav.dynamics.transitions import TransitionSet, build_transitions
@@ -303,7 +304,7 @@ def test_contract_catches_a_model_that_does_not_load_back(
     with pytest.raises(ModelContractError, match=r"load_model raised ModelError: .*unknown model"):
         check_model(model, tmp_dir=tmp_path)  # (saved under a name no class has)
     monkeypatch.setattr(_Unsaved, "name", "unsaved_linear")
-    monkeypatch.setitem(DynamicsModel.registry, "unsaved_linear", _Unsaved)
+    monkeypatch.setitem(KINDS, "unsaved_linear", f"{__name__}:_Unsaved")
     with pytest.raises(ModelContractError, match="predictions differ from the saved model's"):
         check_model(model, tmp_dir=tmp_path)
     assert (tmp_path / "unsaved_linear-contract.npz").is_file()

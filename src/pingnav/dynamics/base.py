@@ -1,4 +1,5 @@
-"""The dynamics-model interface, the model registry, and saving/loading models.
+"""The dynamics-model interface, and saving/loading models (which class loads a saved
+model is :mod:`pingnav.dynamics.registry`'s to say).
 
 Every model predicts one step at a time with explicit recurrent state::
 
@@ -19,8 +20,6 @@ caller's pipeline provides.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -29,8 +28,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from pingnav.dynamics.registry import KINDS, check_listed, model_class
 from pingnav.dynamics.spec import SPACES, STEP_SIZE, FeatureSpec, ModelError
 from pingnav.dynamics.transitions import TransitionSet, step_inputs
+from pingnav.fsio import atomic_path
 
 State = tuple[np.ndarray, ...]
 FORMAT = "pingnav-dynamics-model"
@@ -42,13 +43,13 @@ MODEL_NAMES = ("lstm_reparam", "lstm_velocity", "constant_velocity", "kalman", "
 class DynamicsModel:
     """Base of every dynamics model: the step interface plus fitting and (de)serialization.
 
-    Subclasses set ``name`` and implement :meth:`initial_state`, :meth:`step`,
-    :meth:`fit`, :meth:`arrays` and :meth:`from_arrays`; :meth:`warmup` and
-    :meth:`predict_sequence` may be overridden for speed.
+    Subclasses set ``name`` (listed in :data:`pingnav.dynamics.registry.KINDS`) and
+    implement :meth:`initial_state`, :meth:`step`, :meth:`fit`, :meth:`arrays` and
+    :meth:`from_arrays`; :meth:`warmup` and :meth:`predict_sequence` may be overridden for
+    speed.
     """
 
     name: ClassVar[str] = ""
-    registry: ClassVar[dict[str, type[DynamicsModel]]] = {}
 
     def __init__(self, spec: FeatureSpec, space: str) -> None:
         if space not in SPACES:
@@ -58,8 +59,7 @@ class DynamicsModel:
 
     def __init_subclass__(cls, **kw: Any) -> None:
         super().__init_subclass__(**kw)
-        if cls.name:
-            DynamicsModel.registry[cls.name] = cls
+        check_listed(cls)
 
     # ------------------------------------------------------------------ interface
     @property
@@ -156,16 +156,9 @@ def take_state(state: State, idx: np.ndarray) -> State:
 
 
 def make_model(name: str, spec: FeatureSpec, **config: Any) -> DynamicsModel:
-    """A new, unfitted model by name (:data:`MODEL_NAMES`), with config overrides."""
-    import pingnav.dynamics.baselines
-    import pingnav.dynamics.lstm  # noqa: F401  (registers the models)
-
-    cls = DynamicsModel.registry.get(name)
-    if cls is None:
-        raise ModelError(
-            f"unknown model {name!r}; known: {', '.join(sorted(DynamicsModel.registry))}"
-        )
-    return cls.create(spec, **config)  # type: ignore[attr-defined]
+    """A new, unfitted model by name (:data:`MODEL_NAMES`, or any kind of
+    :data:`pingnav.dynamics.registry.KINDS`), with config overrides."""
+    return model_class(name).create(spec, **config)  # type: ignore[attr-defined]
 
 
 # ---------------------------------------------------------------------------- save / load
@@ -184,41 +177,15 @@ def save_model(model: DynamicsModel, path: str | Path) -> Path:
     if "__meta__" in arrays:
         raise ModelError("an array may not be called __meta__")
     arrays["__meta__"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)  # type: ignore[arg-type]
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path, durable=True) as tmp, tmp.open("wb") as f:
+        np.savez(f, **arrays)  # type: ignore[arg-type]
     return path
-
-
-def _fsync_dir(folder: Path) -> None:
-    """Make a rename in ``folder`` durable (where the OS allows opening folders)."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def load_model(path: str | Path, expect_spec: FeatureSpec | None = None) -> DynamicsModel:
     """A model saved by :func:`save_model`; refuses one whose feature spec is not
-    ``expect_spec`` (when given), naming the difference."""
-    import pingnav.dynamics.baselines
-    import pingnav.dynamics.lstm  # noqa: F401
-
+    ``expect_spec`` (when given), naming the difference. The class that loads it is the
+    registry's (:func:`pingnav.dynamics.registry.model_class`), whatever was imported."""
     path = Path(path)
     try:
         loaded = np.load(path, allow_pickle=False)
@@ -240,9 +207,9 @@ def load_model(path: str | Path, expect_spec: FeatureSpec | None = None) -> Dyna
         raise ModelError("not a pingnav model file", file=path)
     if meta.get("version") != VERSION:
         raise ModelError(f"model format version {meta.get('version')} is not {VERSION}", file=path)
-    cls = DynamicsModel.registry.get(str(meta.get("name")))
-    if cls is None:
+    if str(meta.get("name")) not in KINDS:
         raise ModelError(f"unknown model {meta.get('name')!r}", file=path)
+    cls = model_class(str(meta["name"]))
     try:
         spec = FeatureSpec.from_dict(meta.get("spec") or {})
     except ModelError as e:
