@@ -77,3 +77,28 @@ def test_batches() -> None:
     assert s.shape == (4, 20, 3)
     xr, yr, ar = integrate(x[:, 0], y[:, 0], a[:, 0], s, DT)
     assert np.allclose(xr, x) and np.allclose(yr, y) and np.allclose(wrap(ar - a), 0.0, atol=1e-9)
+
+
+def test_the_one_angle_wrap_on_edge_cases() -> None:
+    from pingnav.building.route import wrap_angle
+
+    assert wrap is wrap_angle  # one function, in the building layer
+    pi = math.pi
+    edge = [0.0, -0.0, pi, -pi, 3 * pi, -3 * pi, 2 * pi, np.nextafter(pi, 0), np.nextafter(-pi, 0)]
+    # just below pi rounds over to -pi: (pi - ulp) + pi is 2 pi in floating point
+    expect = [0.0, 0.0, -pi, -pi, -pi, -pi, 0.0, -pi, np.nextafter(-pi, 0)]
+    arr = wrap(np.array(edge))
+    assert isinstance(arr, np.ndarray) and arr.dtype == np.float64
+    assert arr.tolist() == expect
+    assert all(
+        type(wrap_angle(float(a))) is float and wrap_angle(float(a)) == e
+        for a, e in zip(edge, expect, strict=True)
+    )
+    # a float32 array stays float32, a 0-d array an array; every value in [-pi, pi)
+    big = np.random.default_rng(0).uniform(-1e4, 1e4, 10_000)
+    assert wrap(big.astype(np.float32)).dtype == np.float32
+    assert wrap(np.asarray(pi)).shape == ()
+    w = wrap(big)
+    assert ((w >= -pi) & (w < pi)).all()
+    assert np.allclose(np.cos(w), np.cos(big)) and np.allclose(np.sin(w), np.sin(big))
+    assert [wrap_angle(float(v)) for v in big[:200]] == w[:200].tolist()

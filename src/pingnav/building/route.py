@@ -10,12 +10,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from pingnav.building.graph import CorridorGraph, Endpoint, GraphPath
 from pingnav.building.model import FloorPlan, Landmark, LinkKind
+
+AngleT = TypeVar("AngleT", float, np.ndarray)
 
 
 class TurnKind(StrEnum):
@@ -40,9 +42,11 @@ def classify_turn(angle_deg: float) -> TurnKind:
     return TurnKind.UTURN
 
 
-def wrap_angle(a: float) -> float:
-    """Wrap radians to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+def wrap_angle(a: AngleT) -> AngleT:
+    """Radians wrapped to [-pi, pi): a number for a number, an array (element-wise) for a
+    numpy array. The one angle wrap of pingnav (:func:`pingnav.mdp.reparam.wrap` is it)."""
+    wrapped = (a + math.pi) % (2.0 * math.pi) - math.pi
+    return np.asarray(wrapped) if isinstance(a, np.ndarray) else wrapped
 
 
 @dataclass(frozen=True)

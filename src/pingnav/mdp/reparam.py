@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from pingnav.building.route import wrap_angle
+
 STILL_M = 1e-9
 """Displacements below this [m] count as standing still (no velocity direction)."""
 
 
-def wrap(a: np.ndarray | float) -> np.ndarray:
-    """Angles wrapped to [-pi, pi)."""
-    return np.asarray((np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi)
+wrap = wrap_angle
+"""Angles wrapped to [-pi, pi) (:func:`pingnav.building.route.wrap_angle`)."""
 
 
 def _carried_direction(beta: np.ndarray, moving: np.ndarray, beta_ref: np.ndarray) -> np.ndarray:
