@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -473,6 +474,34 @@ def test_small_component_dropped_or_strict_error(tmp_path: Path) -> None:
     assert plan.landmark("island room") is not None
     with pytest.raises(MapError, match="disconnected"):
         load_hulop(folder, strict=True)
+
+
+def _island(feats: list[Any], nodes: dict[str, Any], ids: str, east: float) -> None:
+    """A chain of nodes ``ids`` on floor 1, ``east`` degrees of longitude away."""
+    pts = [(LON0 + east, LAT0 + k * DLAT) for k in range(len(ids))]
+    for nid, p in zip(ids, pts, strict=True):
+        nodes[nid] = _node(nid, *p, 1)
+    for (a, pa), (b, pb) in pairwise(zip(ids, pts, strict=True)):
+        feats.append(_link(f"L{a}{b}", a, b, [list(pa), list(pb)], distance=11.1))
+
+
+def test_equal_parts_keep_the_smallest_node_id(tmp_path: Path) -> None:
+    # the main part A..E has 5 nodes; an island V..Z of 5 ties with it and loses (A < V);
+    # parts are reported largest first, equal ones smallest id first, their nodes in id order
+    feats, nodes = _small_en()
+    _island(feats, nodes, "ZYXWV", 0.01)
+    _island(feats, nodes, "QP", 0.02)
+    _island(feats, nodes, "NM", 0.03)
+    plan = load_hulop(_write_en(tmp_path / "m", feats, nodes))
+    assert set(plan.nodes) == set("ABCDE")
+    prov = plan.provenance
+    assert prov["dropped"]["small_component"] == 3
+    assert prov["dropped"]["node_in_small_component"] == 9
+    assert prov["dropped"]["link_in_small_component"] == 6
+    parts = [w for w in prov["import_warnings"] if "graph part" in w]
+    assert [w.split("'")[1] for w in parts] == ["V", "M", "P"]
+    assert "5 node(s) and 4 link(s) on floor(s) 1 cut off from the main part of 5" in parts[0]
+    assert list(prov["dropped_nodes"]) == list("VWXYZMNPQ")
 
 
 def test_walkway_joining_floors_is_dropped(tmp_path: Path) -> None:

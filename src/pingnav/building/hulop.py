@@ -39,6 +39,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import networkx as nx
 import numpy as np
 from pyproj import Transformer
 from shapely.geometry import Point
@@ -1132,31 +1133,15 @@ class _Importer:
 
     def _largest_part(self, links: list[_RawLink]) -> tuple[set[str], list[_RawLink]]:
         """Keep the largest connected part of the corridor graph (ties: smallest node id)."""
-        parent: dict[str, str] = {}
-
-        def find(a: str) -> str:
-            root = a
-            while parent[root] != root:
-                root = parent[root]
-            while parent[a] != root:
-                parent[a], a = root, parent[a]
-            return root
-
-        for lk in links:
-            for n in (lk.start, lk.end):
-                parent.setdefault(n, n)
-            ra, rb = find(lk.start), find(lk.end)
-            if ra != rb:
-                parent[max(ra, rb)] = min(ra, rb)
-        parts: dict[str, set[str]] = defaultdict(set)
-        for n in parent:
-            parts[find(n)].add(n)
-        unlinked = [n for n in self.nodes if n not in parent]
+        g = nx.Graph()
+        g.add_edges_from((lk.start, lk.end) for lk in links)
+        parts = [set(c) for c in nx.connected_components(g)]
+        unlinked = [n for n in self.nodes if n not in g]
         if not parts:
             raise MapError(
                 "the map has no usable links between its nodes", file=self.path, item="links"
             )
-        ordered = sorted(parts.values(), key=lambda c: (-len(c), min(c)))
+        ordered = sorted(parts, key=lambda c: (-len(c), min(c)))
         main = ordered[0]
         if self.strict and len(ordered) > 1:
             small = ordered[1]
@@ -1171,12 +1156,12 @@ class _Importer:
             self.drops.add("unlinked_node", self.node_file, f"node {n}", "no link reaches it")
             self.dropped_nodes[n] = "no link reaches it"
         if len(ordered) > 1:
-            per_part: dict[str, int] = defaultdict(int)
+            part_of = {n: k for k, comp in enumerate(ordered) for n in comp}
+            per_part: dict[int, int] = defaultdict(int)
             for lk in links:
-                if lk.start not in main:
-                    per_part[find(lk.start)] += 1
-            for comp in ordered[1:]:
-                nlinks = per_part[find(next(iter(comp)))]
+                per_part[part_of[lk.start]] += 1
+            for k, comp in enumerate(ordered[1:], start=1):
+                nlinks = per_part[k]
                 floors = sorted({self.nodes[n].floor for n in comp})
                 self.drops.add(
                     "small_component",
@@ -1186,7 +1171,7 @@ class _Importer:
                     f"{', '.join(map(str, floors))} cut off from the main part of "
                     f"{len(main)} nodes",
                 )
-                for n in comp:
+                for n in sorted(comp):
                     self.dropped_nodes[n] = (
                         f"it is in a part of {len(comp)} node(s) (of node {min(comp)!r}) cut off "
                         f"from the main part of {len(main)} nodes"
