@@ -1,40 +1,8 @@
-"""A contract checker for dynamics models, in the spirit of Gymnasium's ``env_checker``.
-
-:func:`check_model` exercises a model through the interface of
-:mod:`pingnav.dynamics.base` on realistic random inputs and raises
-:class:`ModelContractError` at the first violation, saying which rule broke and how.
-It checks, in this order:
-
-1. *identity*: ``model.space`` is one of :data:`~pingnav.dynamics.spec.SPACES`,
-   ``model.spec`` is a :class:`~pingnav.dynamics.spec.FeatureSpec` and
-   ``model.input_size`` is its ``input_size``;
-2. *initial state*: ``initial_state(B)`` is a tuple of numpy arrays, each with the batch
-   ``B`` on axis 0 (for ``B = batch`` and ``B = 1``);
-3. *step shapes*: ``step`` on ``B x D`` float32 inputs returns a ``B x 3`` float array of
-   finite values and a state of the same structure, shapes and dtypes as the one given;
-4. *no mutation*: ``step`` and ``predict_sequence`` change neither the state nor the
-   inputs they are given;
-5. *determinism*: the same inputs from the same state give identical outputs (bit for
-   bit) and identical new states;
-6. *state pass-through*: stepping a sequence one step at a time, ``predict_sequence``
-   over the whole sequence, and ``predict_sequence`` over its first part then over the
-   rest from the state it returned all give the same predictions and final state (to a
-   relative tolerance :data:`RTOL`); ``warmup`` gives that state too;
-7. *per-sequence independence*: each row's predictions in a batch equal those of that
-   row run alone (to :data:`RTOL`), so no sequence sees another;
-8. *input width*: inputs one column too wide or too narrow (and 1-D inputs) raise
-   :class:`~pingnav.dynamics.spec.ModelError`;
-9. *save / load*: :func:`~pingnav.dynamics.base.save_model` then
-   :func:`~pingnav.dynamics.base.load_model` (with the model's own spec as
-   ``expect_spec``) gives a model of the same name, space and feature spec whose
-   predictions are identical; loading with another feature spec raises ``ModelError``
-   naming the ``feature spec``.
-
-Inputs are drawn from ``np.random.default_rng(seed)`` (no global random state): previous
-steps of a plausible walk in the model's output space (speeds 0-1.5 m/s, some standing
-still, turning and heading rates of a few tenths of rad/s), a valid one-hot instruction
-encoding (silence on most steps, forward / turn / landmark instructions on the others)
-and 0/1 surroundings features of length ``model.spec.n_features``.
+"""A contract checker for dynamics models, in the spirit of Gymnasium's ``env_checker``:
+:func:`check_model` runs a model through the interface of :mod:`pingnav.dynamics.base`
+on realistic random inputs (from ``np.random.default_rng(seed)``) and raises
+:class:`ModelContractError` at the first of nine rules it breaks. The rules, in order,
+are in ``docs/dynamics.md`` ("The model contract").
 """
 
 from __future__ import annotations

@@ -1,37 +1,8 @@
-"""The navigation reward of the paper (Sec. 3, "Reward"; used by the planner of Sec. 3.3).
-
-The task is split into sub-goals, the route's waypoints ``w_0 .. w_{W-1}``
-(:attr:`Route.waypoints <pingnav.building.route.Route.waypoints>`: a few metres past each
-turn, floor change and route landmark, and the destination). The reward keeps the index
-``k`` of the *next* waypoint to reach; a pose ``s = (x, y, alpha, f)`` (position [m],
-heading [rad], floor) earns, with the parameters of :class:`RewardConfig`
-(``R = waypoint_radius_m``, ``T = heading_tolerance_deg``, ``b = path_band_m``,
-``c = off_path_scale_m``, ``P = max_penalty``)::
-
-    reached(s, w_k)  <=>  k < W  and  f == w_k.floor
-                          and  ||(x, y) - (w_k.x, w_k.y)|| <= R
-                          and  |wrap(alpha - w_k.heading)| <= T
-
-    r(s) = 0                                    if reached(s, w_k)   (then k <- k + 1)
-    r(s) = -1                                   elif d(s) <= b
-    r(s) = -1 - min((d(s) - b) / c, P - 1)      else                 (in [-P, -1))
-
-where ``d(s)`` is the distance [m] from ``(x, y)`` to the planned path on floor ``f``:
-the route's polyline restricted to floor ``f`` (its segments whose both ends lie on
-``f``, and, for a floor the route only passes through in an elevator, its vertices there),
-and ``d(s) = inf`` (so ``r = -P``) on a floor with no part of the route. With the
-defaults (``R = 1.5 m``, ``T = 45 deg``, ``b = 1.5 m``, ``c = 1.5 m``, ``P = 5``): on the
-path -1, 3 m off -2, 4.5 m off -3, 7.5 m or more off (or on a floor without the route) -5.
-
-Only the next waypoint counts: at most one waypoint is reached per pose, in order, and
-once every waypoint is reached (``k = W``) the path term alone applies. The reward is
-computed once per planning step (the paper's 0.5 s), on the pose at the end of the step.
-
-:meth:`RouteReward.rollout_rewards` evaluates B sequences of L poses at once (a planner's
-sampled rollouts), equal to :meth:`RouteReward.step` applied pose by pose along L: the
-distances are vectorized over all B x L poses, and the advance of ``k`` is found in rounds,
-one per waypoint reached, each vectorized over the B sequences and their L poses (about
-0.3-0.7 ms for 128 x 40 poses on the default routes).
+"""The navigation reward of the paper (Sec. 3, "Reward"; used by the planner of Sec. 3.3):
+0 on reaching the next waypoint of the route, -1 on the planned path, down to
+``-max_penalty`` off it (:class:`RewardConfig`); :class:`RouteReward` keeps the next
+waypoint and scores one pose (:meth:`~RouteReward.step`) or B x L sampled poses at once
+(:meth:`~RouteReward.rollout_rewards`). The definition is in ``docs/mdp.md`` ("The reward").
 """
 
 from __future__ import annotations

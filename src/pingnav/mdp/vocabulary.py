@@ -1,35 +1,9 @@
-"""The planner's action set: a small fixed vocabulary of instructions (paper Sec. 3).
-
-The paper clusters NavCog's ~100 utterances into semantic groups; a planner picks among
-a few representatives of them. :data:`PLANNER_VOCABULARY` (index: instruction):
-
-==  =======================  =========================================================
- 0  ``silence``              say nothing (:data:`~pingnav.mdp.actions.SILENCE`)
- 1  ``forward``              "Proceed N meters" (FORWARD, ahead, ``FORWARD_AMOUNT_M``)
- 2  ``turn_left``            "Turn left" (TURN, left, 90 deg)
- 3  ``turn_right``           "Turn right" (TURN, right, 90 deg)
- 4  ``slight_left``          "Make a slight left turn" (SLIGHT_TURN, left, 30 deg)
- 5  ``slight_right``         "Make a slight right turn" (SLIGHT_TURN, right, 30 deg)
- 6  ``diagonal_left``        "Turn diagonally to the left" (DIAGONAL_TURN, left, 45 deg)
- 7  ``diagonal_right``       "Turn diagonally to the right" (DIAGONAL_TURN, right, 45 deg)
- 8  ``u_turn``               "Make a u-turn" (TURN, left, 180 deg)
- 9  ``approaching_left``     "Approaching" a left turn (APPROACHING, left)
-10  ``approaching_right``    "Approaching" a right turn (APPROACHING, right)
-11  ``floor_change``         "Take the elevator to floor N" (INFORMATION)
-==  =======================  =========================================================
-
-The forward entry keeps one fixed amount (``FORWARD_AMOUNT_M`` = 10 m, the 10-20 m
-bucket) so that its encoding is fixed; an executor may speak the actual distance to the
-next turn instead (:class:`~pingnav.envs.navigation.NavigationEnv` does). The floor-change
-entry carries no floor; the executor must fill in the route's next floor (without it a
-blind walker cannot leave a floor, and every route of the default building changes
-floors): :func:`realize` does both, :func:`next_floor` finds the floor.
-Landmark, obstacle and information messages other than the floor change are left out;
-vibrations are not spoken actions and are not in the set either.
-
-:func:`encode_vocabulary` gives the ``V x 27`` encodings (:meth:`Instruction.encode`)
-for a dynamics model; :func:`nearest_index` maps any instruction (NavCog's, say) to the
-closest entry.
+"""The planner's action set (paper Sec. 3): :data:`PLANNER_VOCABULARY`, twelve
+representative instructions (silence, forward, turns, approaching, floor change);
+:func:`realize` fills in what an executor must (the forward distance, the next floor),
+:func:`encode_vocabulary` gives their ``V x 27`` encodings and :func:`nearest_index` maps
+any instruction to the closest entry. The table is in ``docs/mdp.md`` ("The planner's
+vocabulary").
 """
 
 from __future__ import annotations

@@ -1,32 +1,9 @@
-"""A particle-filter localizer on the floor plan, in the manner of NavCog's blelocpp.
-
-State per particle: position x, y [m], heading offset [rad] (the compass bias the filter
-estimates), step-length scale (the walker's step over the assumed one) and floor. Every
-update is vectorized over the particles (no Python loop over them):
-
-1. Motion. With steps: each particle moves ``steps x step_length x scale`` along the
-   reported heading plus its offset, with step-length and heading noise. Without steps:
-   NavCog's random walk, SD 0.2 m/sqrt(s) when stopped, up to 1.0 m/sqrt(s) right after
-   walking (fading out over ``walking_timeout_s``). A move that crosses a wall (the end
-   point or points every ``wall_check_step_m`` along it in a wall cell of the floor
-   raster) is redrawn up to ``max_trials`` times, then the particle stays where it was
-   and survives with probability ``wall_crossing_alive_rate`` (NavCog's
-   ``wallCrossingAliveRate``); particles never end in walls.
-2. Floors. On each BLE scan whose strongest beacon is on another floor, a fraction of the
-   particles within ``connector_radius_m`` of a connector node (elevator, stairs) whose
-   shaft reaches that floor are proposed there; the scan then weighs them.
-3. BLE. Weights times ``exp(tempering * sum log p(rssi | distance, floors apart))`` over
-   the reported beacons (unseen ones are ignored; see :mod:`pingnav.sensing.ble`), with
-   a Gaussian-uniform mixture against outliers. ``tempering`` is NavCog's alphaWeaken.
-4. Resampling: systematic, when the effective sample size falls below
-   ``resample_ess_frac x N``. Recovery: as in augmented MCL (Thrun et al., Probabilistic
-   Robotics, 8.3.5), short- and long-term averages of the scan likelihood, and an
-   absolute test (the mean log-likelihood per reading far below what the model expects,
-   which catches a wrong start), decide a fraction of particles drawn afresh around the
-   scan's strongest beacons; if every weight vanishes, all are.
-
-:func:`track_walk` runs the simulated phone and the filter along a scripted walk (the
-shared runner of the tests, the benchmark and the experiments).
+"""A particle-filter localizer on the floor plan, in the manner of NavCog's blelocpp:
+particles of position, heading offset, step-length scale and floor, moved by the
+pedometer (or a random walk), kept out of walls, moved between floors near connectors,
+weighed by BLE scans, resampled and recovered as in augmented MCL; every update is
+vectorized over the particles. The steps are in ``docs/sensing.md``. :func:`track_walk`
+runs the simulated phone and the filter along a scripted walk.
 """
 
 from __future__ import annotations
