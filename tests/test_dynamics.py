@@ -290,7 +290,7 @@ def test_contract_catches_violations(cls: type[_Wrapped], needle: str) -> None:
 class _Unsaved(Linear):
     """A linear model that saves no weights (so it loads back with zeros)."""
 
-    name = ""  # not registered by subclassing; the tests register it for a while
+    name = ""  # not in the registry; the test lists it there for a while
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {"w": np.zeros_like(self.w)}
