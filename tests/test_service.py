@@ -427,7 +427,8 @@ def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
             "SELECT updates FROM profiles WHERE user_id = ?", (u["id"],)
         ).fetchone()[0]
         n_ins = con.execute(
-            "SELECT COUNT(*) FROM session_events WHERE session_id = ?", (sid,)
+            "SELECT COUNT(*) FROM session_events WHERE session_id = ? AND kind = 'instruction'",
+            (sid,),
         ).fetchone()[0]
     finally:
         con.close()
@@ -438,7 +439,13 @@ def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
     url = f"{ping_server.url.replace('http', 'ws')}/v1/sessions/{sid}/stream"
     with connect(url, additional_headers=auth(u["token"]), open_timeout=60) as ws2:
         hello = _hello(ws2)
-        assert hello["resumed"] and hello["last_t_s"] >= 60.0  # the last commit: an update
+        assert hello["resumed"] and hello["last_t_s"] >= 69.5  # every estimate is logged
+        # the walk's state came back from the log: the instructions given, the estimates
+        seen = httpx.get(
+            f"{ping_server.url}/v1/live/sessions/{sid}", headers=auth(u["token"]), timeout=30
+        ).json()
+        assert len(seen["instructions"]) == n_ins
+        assert seen["estimates"] >= round(rw.walk.t_s / 0.5)
         while not rw.finished:
             ws2.send(json.dumps(rw.estimate()))
             rw.apply(json.loads(ws2.recv(timeout=60)))
@@ -448,19 +455,73 @@ def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
     after = _profile(ping_server, u)
     assert after["updates"] > committed and after["walks"] == 1
     assert _model_counter(ping_server, u["id"]) == after["updates"]
+    # the agent went on counting its walking time and its update data: the third update
+    # is 30 s after the second (at 89 s of walking), not 30 s after the restart
+    t_updates = [a["t_walk_s"] for a in after["adaptation"]]
+    assert t_updates[:3] == pytest.approx([30.0, 59.5, 89.0])
+
+
+def test_sigkill_mid_walk_then_reconnect_walks_on_as_if_nothing_happened(
+    navcog_server: Server,
+) -> None:
+    """NavCog's rules resumed from the session's log: the walk, killed in the middle and
+    resumed, equals the walk run in-process (same instructions at the same times)."""
+    from pingnav.building.default import ROUTES, default_building
+    from pingnav.building.route import plan_route
+    from pingnav.experiments.simulate import SimulateConfig, simulate_walk
+    from pingnav.service.client import ReplayWalk
+
+    u = user(navcog_server.url)
+    sid, ws = _stream(navcog_server, u["token"])
+    rw = ReplayWalk("route1", 3, "navcog")
+    with ws:
+        _hello(ws)
+        while rw.walk.t_s < 60.0:
+            ws.send(json.dumps(rw.estimate()))
+            rw.apply(json.loads(ws.recv(timeout=60)))
+        ws.send(json.dumps(rw.estimate()))  # in flight when the server dies
+        navcog_server.kill()
+    navcog_server.start()
+    url = f"{navcog_server.url.replace('http', 'ws')}/v1/sessions/{sid}/stream"
+    with connect(url, additional_headers=auth(u["token"]), open_timeout=60) as ws2:
+        assert _hello(ws2)["resumed"]
+        while not rw.finished:  # the estimate in flight is sent again first
+            ws2.send(json.dumps(rw.estimate()))
+            rw.apply(json.loads(ws2.recv(timeout=60)))
+        ws2.send(json.dumps({"type": "event", "event": "ended", "t_s": rw.walk.t_s}))
+        assert json.loads(ws2.recv(timeout=30))["type"] == "ended"
+    remote = rw.result(sid)
+    plan = default_building()
+    log, _ = simulate_walk(plan, plan_route(plan, *ROUTES["route1"]), SimulateConfig(seed=3))
+    local = [{"onset_s": round(e.onset_s, 3), "text": e.instruction.text()} for e in log.events]
+    assert remote["instructions"] == local
+    assert {k: remote[k] for k in log.metrics} == log.metrics
 
 
 # ---------------------------------------------------------------------------- live view
 def test_live_view_draws_a_streaming_walk_in_chromium(navcog_server: Server) -> None:
+    _live_view(navcog_server, "navcog", lambda seen, wait_for: None)
+
+
+def test_live_view_draws_pings_predicted_path_in_chromium(ping_server: Server) -> None:
+    def predicted(seen: Any, wait_for: Any) -> None:
+        # PING plans after NavCog's 30 s warm-up: each planned decision's predicted path
+        wait_for(lambda: seen("predictions") > 1, "the model's predicted path", 240.0)
+        wait_for(lambda: seen("predictedDrawn") > 30.0, "the predicted path drawn")
+
+    _live_view(ping_server, "ping", predicted)
+
+
+def _live_view(server: Server, policy: str, more: Any) -> None:
     import threading
 
     from browser import chromium
 
     from pingnav.service.client import ReplayWalk
 
-    u = user(navcog_server.url)
-    sid, ws = _stream(navcog_server, u["token"])
-    rw = ReplayWalk("route1", 2, "navcog")
+    u = user(server.url)
+    sid, ws = _stream(server, u["token"], policy)
+    rw = ReplayWalk("route1", 2, policy)
     stop = threading.Event()
 
     def walk() -> None:
@@ -475,10 +536,10 @@ def test_live_view_draws_a_streaming_walk_in_chromium(navcog_server: Server) -> 
     walker.start()
     try:
         with chromium() as driver:
-            driver.get(f"{navcog_server.url}/live#token={u['token']}")
+            driver.get(f"{server.url}/live#token={u['token']}")
 
-            def seen(key: str) -> int:
-                return int(driver.execute_script(f"return +(document.body.dataset.{key} || 0)"))
+            def seen(key: str) -> float:
+                return float(driver.execute_script(f"return +(document.body.dataset.{key} || 0)"))
 
             def wait_for(cond: Any, what: str, timeout_s: float = 60.0) -> None:
                 deadline = time.monotonic() + timeout_s
@@ -492,6 +553,7 @@ def test_live_view_draws_a_streaming_walk_in_chromium(navcog_server: Server) -> 
             first = seen("estimates")
             wait_for(lambda: seen("estimates") > first + 10, "the walk moving on")
             wait_for(lambda: seen("instructions") > 0, "an instruction")
+            more(seen, wait_for)
             listed = driver.execute_script(
                 "return Array.from(document.querySelectorAll('.s')).map(d => d.dataset.sid)"
             )
@@ -507,7 +569,7 @@ def test_live_view_draws_a_streaming_walk_in_chromium(navcog_server: Server) -> 
             fetched = driver.execute_script(
                 "return performance.getEntriesByType('resource').map(e => e.name)"
             )
-            assert all(f.startswith(navcog_server.url) for f in fetched), fetched
+            assert all(f.startswith(server.url) for f in fetched), fetched
     finally:
         stop.set()
         walker.join(timeout=60)

@@ -34,7 +34,7 @@ from pingnav.service import db
 from pingnav.service.auth import bearer, new_token, token_hash
 from pingnav.service.batcher import Batcher
 from pingnav.service.config import ServiceConfig, ServiceError, default_db_url
-from pingnav.service.guide import Guide
+from pingnav.service.guide import Guide, event_record, run_alone
 from pingnav.service.protocol import AppEvent, BadMessage, parse
 
 POLICIES = ("ping", "navcog")
@@ -79,6 +79,8 @@ class Live:
     counted_s: float = 0.0
     """Walking time already counted into the profile [s]."""
     connected: bool = False
+    unsaved: list[dict[str, Any]] = field(default_factory=list)
+    """Log records not yet committed (see :meth:`Service.commit`)."""
     bucket: float = 0.0
     bucket_t: float = field(default_factory=time.monotonic)
 
@@ -95,6 +97,10 @@ class Service:
         self.models: dict[str, Any] | None = None
         self.batcher = Batcher(config.batch_window_ms / 1000.0)
         self.decision_ms: list[float] = []
+        """The decision of every estimate (the policy's computation) [ms]."""
+        self.service_ms: list[float] = []
+        """Every estimate from its frame's receipt to its answer's send [ms]: the decision,
+        its commit and the event loop's waits."""
 
     # -------------------------------------------------------------- start
     def load(self, say: Any = print) -> None:
@@ -160,7 +166,10 @@ class Service:
         return PINGAgent(scheme, AgentConfig(mode="ping", mpc=self.models["mpc"]), rng)
 
     def open_live(self, row: db.SessionRow) -> Live:
-        """The session ``row`` in memory (rebuilt from the database after a restart)."""
+        """The session ``row`` in memory. After a restart it is rebuilt from the database:
+        the policy from the user's profile, then the session's log replayed
+        (:meth:`~pingnav.service.guide.Guide.replay`: the instructions given, the route
+        progress, the speech channel, the walking time)."""
         if row.id in self.live:
             return self.live[row.id]
         plan = self.plan_of(row.map_id, row.user_id)
@@ -173,6 +182,14 @@ class Service:
             dt_s=self.config.dt_s,
             estimate_period_s=self.config.estimate_period_s,
         )
+        if row.status == "walking":  # resumed after a restart: replay what was logged
+            with self.factory() as s:
+                log = s.scalars(
+                    select(db.EventRow.payload_json)
+                    .where(db.EventRow.session_id == row.id, db.EventRow.kind != "instruction")
+                    .order_by(db.EventRow.id)
+                ).all()
+            guide.replay([json.loads(p) for p in log])
         live = Live(
             row.id,
             row.user_id,
@@ -203,15 +220,38 @@ class Service:
         g = live.guide
         return g.n_estimates * g.ticks_per_estimate * g.dt_s
 
+    def commit_due(self, live: Live, frame: dict[str, Any], *, ended: bool = False) -> bool:
+        """Whether :meth:`commit` has anything to write now: instructions, a model update,
+        the end, or ``log_every`` records of the log."""
+        return bool(
+            ended
+            or frame.get("instructions")
+            or len(live.unsaved) >= self.config.log_every
+            or (live.agent is not None and len(live.agent.updates) > live.saved_updates)
+        )
+
     def commit(self, live: Live, frame: dict[str, Any], *, ended: bool = False) -> None:
-        """Record a decision: its instructions, the session's progress and, when the
-        agent's model was updated, the profile; all in one transaction."""
+        """Record a decision: its instructions, the session's log since the last commit
+        (estimates with what the policy said, app events: what a resume replays), its
+        progress and, when the agent's model was updated, the profile; all in one
+        transaction (:attr:`~pingnav.service.config.ServiceConfig.log_every`: how often
+        the log alone is committed)."""
+        if not self.commit_due(live, frame, ended=ended):
+            return
         agent = live.agent
         new_updates = [] if agent is None else agent.updates[live.saved_updates :]
         walked = self.walked_s(live)
-        if not frame.get("instructions") and not new_updates and not ended:
-            return
+        log, live.unsaved = live.unsaved, []
         with self.factory.begin() as s:
+            for rec in log:
+                s.add(
+                    db.EventRow(
+                        session_id=live.row_id,
+                        t_s=rec["t_s"],
+                        kind=rec["kind"],
+                        payload_json=json.dumps(rec),
+                    )
+                )
             for ins in frame.get("instructions", []):
                 s.add(
                     db.EventRow(
@@ -363,12 +403,18 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
 
     @app.get("/v1/health")
     async def health() -> dict[str, Any]:
-        """200 once the service is ready (maps and experts loaded)."""
+        """200 once the service is ready (maps and experts loaded); ``batches``: the PING
+        decisions served together so far (rounds, the largest batch, decisions served)."""
         return {
             "status": "ok",
             "ping": svc.models is not None,
             "sessions": len(svc.live),
             "maps": sorted(svc.plans),
+            "batches": {
+                "rounds": svc.batcher.rounds,
+                "largest": svc.batcher.largest,
+                "served": svc.batcher.served,
+            },
         }
 
     @app.post("/v1/users", status_code=201)
@@ -489,7 +535,9 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
         row = session_row(sid, me)
         with svc.factory() as s:
             evs = s.scalars(
-                select(db.EventRow).where(db.EventRow.session_id == sid).order_by(db.EventRow.id)
+                select(db.EventRow)
+                .where(db.EventRow.session_id == sid, db.EventRow.kind == "instruction")
+                .order_by(db.EventRow.id)
             ).all()
         return {
             "id": sid,
@@ -529,9 +577,11 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
             }
         )
         floors = set(live.guide.plan.floors)
+        first = True
         try:
             while True:
                 msg = await ws.receive()
+                t_recv = time.perf_counter()
                 if msg["type"] == "websocket.disconnect":
                     break
                 text = msg.get("text")
@@ -555,44 +605,45 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                             await ws.close()
                             return
                         continue
+                    again = live.guide.repeat_of(m) if first else None
+                    first = False
+                    if again is not None:  # re-sent after a reconnect: the same answer
+                        await ws.send_text(json.dumps(again))
+                        continue
                     live.guide.check(m)
                 except BadMessage as e:
                     await ws.send_json(e.frame())
                     continue
                 t0 = time.perf_counter()
                 gen = live.guide.steps(m)
-                if live.agent is None:
-                    from pingnav.planning.batch import drive
-
-                    frame = drive(gen)
-                else:
-                    frame = await svc.batcher.submit(gen)
+                frame = run_alone(gen) if live.agent is None else await svc.batcher.submit(gen)
                 ms = (time.perf_counter() - t0) * 1000.0
                 svc.decision_ms.append(ms)
                 frame["decision_ms"] = round(ms, 3)
-                if frame["instructions"] or (
-                    live.agent is not None and len(live.agent.updates) > live.saved_updates
-                ):
+                live.unsaved.append(live.guide.record)
+                # committed before the answer is sent (the database's wait off the event
+                # loop): a resume after a crash then knows everything the app was told
+                if svc.commit_due(live, frame):
+                    t1 = time.perf_counter()
                     await asyncio.to_thread(svc.commit, live, frame)
-                await ws.send_json(frame)
+                    frame["commit_ms"] = round((time.perf_counter() - t1) * 1000.0, 3)
+                service_ms = (time.perf_counter() - t_recv) * 1000.0
+                svc.service_ms.append(service_ms)
+                frame["service_ms"] = round(service_ms, 3)
+                await ws.send_text(json.dumps(frame))
         except WebSocketDisconnect:
             pass
         finally:
             live.connected = False
 
     async def handle_event(live: Live, ev: AppEvent) -> bool:
-        g = live.guide
-        if ev.event == "speech_done":
-            g.speech_done(ev.t_s)
-        elif ev.event == "paused":
-            g.paused = True
-        elif ev.event == "resumed":
-            g.paused = False
-        elif ev.event == "ended":
-            await asyncio.to_thread(svc.commit, live, {"t_s": ev.t_s}, ended=True)
-            svc.live.pop(live.row_id, None)
-            return True
-        return False
+        if ev.event != "ended":
+            live.guide.event(ev.event, ev.t_s)
+            live.unsaved.append(event_record(ev.event, ev.t_s))
+            return False
+        await asyncio.to_thread(svc.commit, live, {"t_s": ev.t_s}, ended=True)
+        svc.live.pop(live.row_id, None)
+        return True
 
     # -------------------------------------------------------------- live view
     @app.get("/live", response_class=HTMLResponse, include_in_schema=False)
@@ -636,6 +687,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                 {"at_s": i["at_s"], "text": i["text"], "type": i["type"]} for i in g.given
             ],
             "done_at_s": g.done_at_s,
+            "predicted": g.predicted,
         }
         if since == 0:
             out["plan"] = plan_outline(g.plan)

@@ -29,6 +29,8 @@ class Batcher:
         """Batches served so far."""
         self.largest = 0
         """Most computations served in one batch."""
+        self.served = 0
+        """Computations served so far."""
 
     def start(self) -> None:
         self._task = asyncio.get_running_loop().create_task(self._run())
@@ -59,6 +61,7 @@ class Batcher:
                 continue
             self.rounds += 1
             self.largest = max(self.largest, len(jobs))
+            self.served += len(jobs)
             results = await asyncio.to_thread(serve_lockstep, [g for g, _ in jobs])
             for (_, fut), (ok, value) in zip(jobs, results, strict=True):
                 if fut.done():

@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +52,9 @@ class ReplayStats:
     """Round trip of every estimate to its decision [ms]."""
     decision_ms: list[float] = field(default_factory=list)
     """The service's own decision time of every estimate [ms]."""
+    service_ms: list[float] = field(default_factory=list)
+    """The service's time of every estimate, from receiving its frame to sending the
+    answer (the decision, its commit, the waits of the service's event loop) [ms]."""
     sent: int = 0
     answered: int = 0
     errors: list[dict[str, Any]] = field(default_factory=list)
@@ -170,13 +174,22 @@ async def replay_walk(
     realtime: bool = False,
     stats: ReplayStats | None = None,
     timeout_s: float = 60.0,
+    walk: ReplayWalk | None = None,
+    session: str | None = None,
+    stop_at: float | None = None,
 ) -> dict[str, Any]:
-    """One walk through the service (:class:`ReplayWalk`); its :meth:`ReplayWalk.result`."""
+    """One walk through the service (:class:`ReplayWalk`); its :meth:`ReplayWalk.result`.
+
+    ``walk`` and ``session``: the walker and the service's session, made beforehand (many
+    walks at once: building a walker takes seconds of CPU, which would hold up the other
+    walks' replies on the same event loop); by default they are made here. ``stop_at``: a
+    :func:`time.monotonic` time after which no new estimate is sent (the walk is ended
+    there, its last estimate answered)."""
     from websockets.asyncio.client import connect
 
     stats = stats if stats is not None else ReplayStats()
-    rw = ReplayWalk(route_name, seed, policy, population=population, max_time_s=max_time_s)
-    sid = await new_session(url, token, route_name, policy)
+    rw = walk or ReplayWalk(route_name, seed, policy, population=population, max_time_s=max_time_s)
+    sid = session or await new_session(url, token, route_name, policy)
     headers = {"Authorization": f"Bearer {token}"}
     ws_url = url.replace("http://", "ws://").replace("https://", "wss://")
     t_wall0 = time.monotonic()
@@ -186,7 +199,7 @@ async def replay_walk(
             raise ClientError(f"the service did not greet: {hello}")
         gap_s = 1.02 / float(hello.get("rate_per_s") or 1e9)  # stay within the rate limit
         t_sent = -1e9
-        while not rw.finished:
+        while not rw.finished and (stop_at is None or time.monotonic() < stop_at):
             msg = rw.estimate()
             wait = t_sent + gap_s - time.monotonic()
             if wait > 0 and not realtime:
@@ -201,6 +214,7 @@ async def replay_walk(
             stats.latency_ms.append((time.perf_counter() - t0) * 1000.0)
             stats.answered += 1
             stats.decision_ms.append(float(reply.get("decision_ms", 0.0)))
+            stats.service_ms.append(float(reply.get("service_ms", 0.0)))
             rw.apply(reply)
             if realtime:
                 lag = t_wall0 + rw.walk.t_s - time.monotonic()
@@ -225,12 +239,24 @@ async def replay_many(
     realtime: bool = False,
     max_time_s: float = 900.0,
     stats: ReplayStats | None = None,
+    stagger_s: float = 0.0,
+    on_start: Callable[[], object] | None = None,
+    stop_after_s: float | None = None,
 ) -> list[dict[str, Any]]:
     """``walkers`` walks at once (walker ``k`` from seed ``seed + k``), each as its own
-    user unless ``token`` is given."""
+    user unless ``token`` is given. Every walker, user and session is made first, then
+    ``on_start`` is called and the walks start, walker ``k`` after
+    ``stagger_s * k / walkers``; ``stop_after_s``: every walk ends this long after they
+    started (see :func:`replay_walk`'s ``stop_at``)."""
+    ready = []
+    for k in range(walkers):
+        tok = token or (await asyncio.to_thread(new_user, url))["token"]
+        rw = ReplayWalk(route_name, seed + k, policy, max_time_s=max_time_s)
+        ready.append((tok, rw, await new_session(url, tok, route_name, policy)))
 
     async def one(k: int) -> dict[str, Any]:
-        tok = token or (await asyncio.to_thread(new_user, url))["token"]
+        tok, rw, sid = ready[k]
+        await asyncio.sleep(stagger_s * k / walkers)
         return await replay_walk(
             url,
             tok,
@@ -238,11 +264,41 @@ async def replay_many(
             seed + k,
             policy,
             realtime=realtime,
-            max_time_s=max_time_s,
             stats=stats,
+            walk=rw,
+            session=sid,
+            stop_at=stop_at,
         )
 
+    if on_start is not None:
+        on_start()
+    stop_at = None if stop_after_s is None else time.monotonic() + stop_after_s
     return list(await asyncio.gather(*(one(k) for k in range(walkers))))
+
+
+class LoopLag:
+    """How late the event loop runs a task that asked to wake every ``period_s``: the
+    delay any reply waits before its walk sees it (the client's own share of a round
+    trip)."""
+
+    def __init__(self, period_s: float = 0.01) -> None:
+        self.period_s = period_s
+        self.lag_ms: list[float] = []
+        self._task: asyncio.Task[None] | None = None
+
+    async def _run(self) -> None:
+        while True:
+            t = time.perf_counter()
+            await asyncio.sleep(self.period_s)
+            self.lag_ms.append((time.perf_counter() - t - self.period_s) * 1000.0)
+
+    def start(self) -> None:
+        """Start measuring (on the running loop)."""
+        self._task = asyncio.get_running_loop().create_task(self._run())
+
+    def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
 
 
 def percentiles(values: list[float]) -> dict[str, float | None]:

@@ -48,10 +48,18 @@ class ServiceConfig:
     """Larger frames are refused with an error frame."""
     batch_window_ms: float = 2.0
     """PING decisions arriving within this long are served together [ms]."""
+    log_every: int = 1
+    """A session's log (its estimates with what the policy said, the app's events: what a
+    resume after a crash replays) is committed every this many records, before the answer
+    is sent; instructions and model updates are always committed at once. 1: a resume is
+    exact; more: fewer commits, and a crash may lose up to that many estimates from the
+    policy's view of the walk."""
 
     def __post_init__(self) -> None:
         if self.experts not in ("quick", "full", "none"):
             raise ServiceError(f"experts must be quick, full or none, not {self.experts!r}")
+        if self.log_every < 1:
+            raise ServiceError(f"log_every must be at least 1, not {self.log_every}")
         if self.dt_s <= 0 or self.estimate_period_s < self.dt_s:
             raise ServiceError("dt_s must be positive and at most estimate_period_s")
 

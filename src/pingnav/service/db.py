@@ -2,7 +2,9 @@
 
 Tables: ``users`` (a token's SHA-256, never the token), ``maps`` (uploaded map files),
 ``sessions`` (a walk: user, map, route ends, policy, status, how far it got),
-``session_events`` (every instruction given, in order) and ``profiles`` (a user's
+``session_events`` (the session's log in order: every instruction given, kind
+``instruction``; every estimate with what the policy said at its ticks, ``estimate``; the
+app's events, ``event``: what a resumed session replays) and ``profiles`` (a user's
 personalized model as ``.npz`` bytes with its counters, replaced in one transaction after
 every model update). :func:`open_db` upgrades the schema to the newest migration.
 """
@@ -80,6 +82,7 @@ class EventRow(Base):
     session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
     t_s: Mapped[float] = mapped_column(Float)
     kind: Mapped[str] = mapped_column(String(16))
+    """``instruction``, ``estimate`` or ``event``."""
     payload_json: Mapped[str] = mapped_column(Text)
 
 

@@ -18,13 +18,20 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route
 from pingnav.mdp.actions import Instruction
 from pingnav.mdp.guidance import SpeechChannel
 from pingnav.mdp.state import Pose
-from pingnav.planning.batch import Steps
-from pingnav.service.protocol import BadMessage, Estimate, instruction_wire
+from pingnav.planning.batch import Steps, drive
+from pingnav.service.protocol import (
+    BadMessage,
+    Estimate,
+    instruction_from_wire,
+    instruction_wire,
+)
 
 
 class Guide:
@@ -59,6 +66,13 @@ class Guide:
         """Estimates received: t_s, x, y, heading_rad, floor (for the live view)."""
         self.given: list[dict[str, Any]] = []
         """Instructions given, as sent (with ``at_s``)."""
+        self.last_frame: dict[str, Any] | None = None
+        """The latest decision frame (see :meth:`repeat_of`)."""
+        self.record: dict[str, Any] = {}
+        """The log record of the latest estimate (see :meth:`replay`)."""
+        self.predicted: dict[str, Any] | None = None
+        """The PING model's predicted path of its latest planned decision (for the live
+        view): ``t_s``, ``floor``, ``points`` (x, y [m]), ``action``; None before one."""
 
     def check(self, est: Estimate) -> None:
         """Refuse an estimate whose time goes backwards."""
@@ -73,7 +87,56 @@ class Guide:
 
     def steps(self, est: Estimate) -> Steps[dict[str, Any]]:
         """The decision frame for ``est`` (see the module docstring), as a batchable
-        computation."""
+        computation. What the policy said at each tick is kept in :attr:`record` (the
+        session's log, from which :meth:`replay` resumes it)."""
+        decisions = getattr(self.policy, "decisions", None)
+        n_decided = len(decisions) if decisions is not None else 0
+        frame = yield from self._frame(est, None)
+        if decisions is not None and len(decisions) > n_decided:
+            self._keep_predicted(decisions[-1], est.floor)
+        return frame
+
+    def replay(self, records: list[dict[str, Any]]) -> None:
+        """Bring this guide, fresh, to where a session was after ``records`` (its log in
+        order: :attr:`record` of every estimate, :func:`event_record` of every app event):
+        the policy is shown the same observations again and says what it said then (a
+        PING agent does not plan again, nor update its model: those updates are in the
+        profile already); the speech channel, the ticks, the trail and the instructions
+        given are rebuilt. No model request is made."""
+        for rec in records:
+            if rec["kind"] == "event":
+                self.event(str(rec["event"]), float(rec["t_s"]))
+                continue
+            est = Estimate(
+                rec["t_s"], rec["x"], rec["y"], rec["floor"], rec["heading_rad"], rec["speaking"]
+            )
+            said = {int(k): [instruction_from_wire(w) for w in v] for k, v in rec["said"].items()}
+            drive(self._frame(est, said))
+
+    def repeat_of(self, est: Estimate) -> dict[str, Any] | None:
+        """The frame that answered ``est`` when it is the latest estimate again (an app
+        re-sending, after a reconnect, the estimate whose answer it never got), else
+        None."""
+        rec = self.record
+        if not rec or self.last_frame is None:
+            return None
+        same = all(
+            rec[k] == getattr(est, k) for k in ("t_s", "x", "y", "floor", "heading_rad", "speaking")
+        )
+        return {**self.last_frame, "repeated": True} if same else None
+
+    def event(self, event: str, t_s: float) -> None:
+        """An app event (``speech_done``, ``paused``, ``resumed``) at ``t_s``."""
+        if event == "speech_done":
+            self.speech_done(t_s)
+        elif event == "paused":
+            self.paused = True
+        elif event == "resumed":
+            self.paused = False
+
+    def _frame(
+        self, est: Estimate, recorded: dict[int, list[Instruction]] | None
+    ) -> Steps[dict[str, Any]]:
         self.check(est)
         self.last_t_s = est.t_s
         self.n_estimates += 1
@@ -83,6 +146,7 @@ class Guide:
         if not est.speaking and self.speech.speaking(k0 * self.dt_s):
             self.speech_done(k0 * self.dt_s)
         out: list[dict[str, Any]] = []
+        said_at: dict[str, list[dict[str, Any]]] = {}
         acts_steps = getattr(self.policy, "act_steps", None)
         for k in range(max(k0, self.next_tick), k0 + self.ticks_per_estimate):
             t = k * self.dt_s
@@ -92,26 +156,88 @@ class Guide:
                 continue
             obs = self.speech.observe(t, pose)
             said: list[Instruction]
-            if acts_steps is not None:
+            if recorded is not None:
+                said = recorded.get(k, [])
+                replay_tick(self.policy, obs, said)
+            elif acts_steps is not None:
                 said = yield from acts_steps(obs)
             else:
                 said = self.policy.act(obs)
+            if said:
+                said_at[str(k)] = [instruction_wire(i) for i in said]
             started, _ = self.speech.offer(t, said)
             for e in started:
                 out.append({"at_s": e.onset_s, **instruction_wire(e.instruction)})
         self.next_tick = max(self.next_tick, k0 + self.ticks_per_estimate)
         self.given.extend(out)
-        return {
+        self.record = {
+            "kind": "estimate",
+            "t_s": est.t_s,
+            "x": est.x,
+            "y": est.y,
+            "floor": est.floor,
+            "heading_rad": est.heading_rad,
+            "speaking": est.speaking,
+            "said": said_at,
+        }
+        self.last_frame = {
             "type": "decision",
             "seq": self.n_estimates,
             "t_s": est.t_s,
             "instructions": out,
             "done_at_s": self.done_at_s,
         }
+        return dict(self.last_frame)
+
+    def _keep_predicted(self, d: dict[str, Any], floor: int) -> None:
+        path = d.get("predicted")
+        if path is None:
+            return
+        pts = np.asarray(path, dtype=float)[:, :2]
+        self.predicted = {
+            "t_s": round(float(d["t_s"]), 3),
+            "floor": int(floor),
+            "action": int(d["action"]),
+            "points": np.round(pts, 2).tolist(),
+        }
+
+
+def event_record(event: str, t_s: float) -> dict[str, Any]:
+    """The log record of an app event (see :meth:`Guide.replay`)."""
+    return {"kind": "event", "event": event, "t_s": t_s}
+
+
+def replay_tick(policy: Any, obs: Any, said: list[Instruction]) -> None:
+    """Show ``policy`` the observation ``obs`` of a tick at which it said ``said``, so that
+    its state moves on as it did then, without asking it to decide anew.
+
+    NavCog's rules are deterministic: they are simply asked again. A PING agent's own
+    decision (the planner's) is not recomputed: for this tick its ``_decide`` answers what
+    was said, and a model update that falls due only starts the next update's data, as
+    :meth:`~pingnav.agent.PINGAgent._update_model` does (the update itself is in the
+    profile already). Everything else of the agent (NavCog's rules beside it, the route's
+    waypoints, the logged estimates and instructions, NavCog's pending utterance) runs as
+    it ran.
+    """
+    if not hasattr(policy, "_decide"):
+        policy.act(obs)
+        return
+    spoken = next((i for i in said if not i.is_vibration), None)
+
+    def decided(_obs: Any, _rules: Any) -> Steps[Instruction | None]:
+        return spoken
+        yield  # a generator, as _decide is
+
+    def data_only() -> None:
+        policy._since_update = policy._since_update[-1:]
+
+    policy._decide, policy._update_model = decided, data_only
+    try:
+        drive(policy.act_steps(obs))
+    finally:
+        del policy._decide, policy._update_model
 
 
 def run_alone(gen: Steps[dict[str, Any]]) -> dict[str, Any]:
     """A :meth:`Guide.steps` computation served on its own."""
-    from pingnav.planning.batch import drive
-
     return drive(gen)
