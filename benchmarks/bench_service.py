@@ -12,16 +12,17 @@ its last estimate answered), the whole run is cancelled after ``--seconds`` + 60
 per walker, and the server is stopped at the end.
 
 Reported: estimates sent and answered (no message lost: equal, no error frame); latency
-p50/p99 [ms] of every estimate three ways: ``round_trip_ms`` as the client sees it (send
-to reply, on its event loop), ``service_ms`` as the service sees it (frame received to
-answer sent: the decision, its commit and the service's event-loop waits) and
-``decision_ms`` (the policy's computation alone, batched with other sessions' for
-``ping``); ``client_loop_lag_ms``, how late the client's own event loop runs (50 walkers'
-walker, sensors and localizer share it: its share of the round trip); the server's
-batches (rounds, largest, decisions served together) and the machine's load average
-before and after. Targets (issue 16): p99 at most 200 ms for ``ping`` (the decisions of
-concurrent sessions batched), 20 ms for ``navcog``; ``meets_target`` judges the
-service's latency (``service_ms``), the round trip is reported beside it.
+p50/p99 [ms] of every estimate: ``round_trip_ms`` as the client sees it (send to reply,
+on its event loop), ``service_ms`` as the service sees it (frame received to answer
+sent: the decision, its commit and the service's event-loop waits), ``decision_ms`` (the
+policy's computation alone, batched with other sessions' for ``ping``), ``commit_ms``
+(the database's; the commits of sessions due together share a transaction);
+``client_loop_lag_ms``, how late the client's own event loop runs (the walkers' walker,
+sensors and localizer share it: its share of the round trip); the server's batches
+(rounds, largest, decisions served together) and transactions; the machine's load
+average before and after. Targets (issue 16): p99 at most 200 ms for ``ping`` (the
+decisions of concurrent sessions batched), 20 ms for ``navcog``; ``meets_target`` judges
+the service's latency (``service_ms``), the round trip is reported beside it.
 
     python benchmarks/bench_service.py --policy navcog
     python benchmarks/bench_service.py --policy ping
@@ -67,6 +68,13 @@ def main() -> None:
     )
     ap.add_argument("--route", default="route1")
     ap.add_argument("--experts", default="quick", help="the server's --experts (ping)")
+    ap.add_argument(
+        "--expert-updates",
+        type=int,
+        default=0,
+        help="the server's --expert-updates (ping; 0: as --experts). The experts' training "
+        "length changes what they predict, not the arithmetic of a decision",
+    )
     args = ap.parse_args()
     if not 1 <= args.walkers <= 200 or not 1.0 <= args.seconds <= 600.0:
         ap.error("walkers must be 1..200 and seconds 1..600 (the benchmark is bounded)")
@@ -84,7 +92,8 @@ def main() -> None:
         with log.open("wb") as fh:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "pingnav.cli", "serve", "--host", "127.0.0.1",
-                 "--port", str(port), "--experts", experts],
+                 "--port", str(port), "--experts", experts,
+                 "--expert-updates", str(args.expert_updates)],
                 env=env, stdout=fh, stderr=fh,
             )  # fmt: skip
         try:
@@ -112,7 +121,7 @@ def main() -> None:
             )
             wall_s = time.monotonic() - t1
             load_after = os.getloadavg()
-            batches = httpx.get(f"{url}/v1/health", timeout=10).json().get("batches", {})
+            health = httpx.get(f"{url}/v1/health", timeout=10).json()
         finally:
             proc.terminate()
             try:
@@ -131,6 +140,7 @@ def main() -> None:
             "walk_seconds_max": args.seconds,
             "route": args.route,
             "experts": experts,
+            "expert_updates": args.expert_updates,
             "server_startup_s": round(startup_s, 1),
             "wall_s": round(wall_s, 1),
             "load_average_before": [round(v, 2) for v in load_before],
@@ -146,7 +156,9 @@ def main() -> None:
                 [a - b for a, b in zip(stats.latency_ms, stats.service_ms, strict=True)]
             ),
             "client_loop_lag_ms": percentiles(lag_ms),
-            "server_batches": batches,
+            "commit_ms": percentiles(stats.commit_ms),
+            "server_batches": health.get("batches", {}),
+            "server_commits": health.get("commits", {}),
             "walked_s_mean": round(sum(float(w["duration_s"]) for w in walks) / len(walks), 1),
             "arrived": sum(bool(w["arrived"]) for w in walks),
             "target_p99_ms": target,

@@ -419,6 +419,7 @@ def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
         while rw.walk.t_s < 70.0:  # two model updates (every 30 s of walking)
             ws.send(json.dumps(rw.estimate()))
             rw.apply(json.loads(ws.recv(timeout=60)))
+            time.sleep(0.025)  # within the rate limit (50 messages a second)
         ws.send(json.dumps(rw.estimate()))  # in flight when the server dies
         ping_server.kill()
     con = sqlite3.connect(ping_server.db)
@@ -449,6 +450,7 @@ def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
         while not rw.finished:
             ws2.send(json.dumps(rw.estimate()))
             rw.apply(json.loads(ws2.recv(timeout=60)))
+            time.sleep(0.025)
         ws2.send(json.dumps({"type": "event", "event": "ended", "t_s": rw.walk.t_s}))
         assert json.loads(ws2.recv(timeout=30))["type"] == "ended"
     assert rw.walk.arrived
@@ -479,6 +481,7 @@ def test_sigkill_mid_walk_then_reconnect_walks_on_as_if_nothing_happened(
         while rw.walk.t_s < 60.0:
             ws.send(json.dumps(rw.estimate()))
             rw.apply(json.loads(ws.recv(timeout=60)))
+            time.sleep(0.025)  # within the rate limit (50 messages a second)
         ws.send(json.dumps(rw.estimate()))  # in flight when the server dies
         navcog_server.kill()
     navcog_server.start()
@@ -488,6 +491,7 @@ def test_sigkill_mid_walk_then_reconnect_walks_on_as_if_nothing_happened(
         while not rw.finished:  # the estimate in flight is sent again first
             ws2.send(json.dumps(rw.estimate()))
             rw.apply(json.loads(ws2.recv(timeout=60)))
+            time.sleep(0.025)
         ws2.send(json.dumps({"type": "event", "event": "ended", "t_s": rw.walk.t_s}))
         assert json.loads(ws2.recv(timeout=30))["type"] == "ended"
     remote = rw.result(sid)

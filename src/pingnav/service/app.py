@@ -25,7 +25,7 @@ import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import HTMLResponse, JSONResponse
 from pydantic import BaseModel, Field
-from sqlalchemy import select
+from sqlalchemy import insert, select, update
 
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route
@@ -96,6 +96,7 @@ class Service:
         self.live: dict[str, Live] = {}
         self.models: dict[str, Any] | None = None
         self.batcher = Batcher(config.batch_window_ms / 1000.0)
+        self.committer = GroupCommit(self.write)
         self.decision_ms: list[float] = []
         """The decision of every estimate (the policy's computation) [ms]."""
         self.service_ms: list[float] = []
@@ -230,67 +231,161 @@ class Service:
             or (live.agent is not None and len(live.agent.updates) > live.saved_updates)
         )
 
-    def commit(self, live: Live, frame: dict[str, Any], *, ended: bool = False) -> None:
+    async def commit(self, live: Live, frame: dict[str, Any], *, ended: bool = False) -> None:
         """Record a decision: its instructions, the session's log since the last commit
         (estimates with what the policy said, app events: what a resume replays), its
         progress and, when the agent's model was updated, the profile; all in one
-        transaction (:attr:`~pingnav.service.config.ServiceConfig.log_every`: how often
-        the log alone is committed)."""
+        transaction, shared with the commits of the other sessions that are due at the
+        same time (:class:`GroupCommit`)."""
         if not self.commit_due(live, frame, ended=ended):
             return
         agent = live.agent
         new_updates = [] if agent is None else agent.updates[live.saved_updates :]
-        walked = self.walked_s(live)
-        log, live.unsaved = live.unsaved, []
-        with self.factory.begin() as s:
-            for rec in log:
-                s.add(
-                    db.EventRow(
-                        session_id=live.row_id,
-                        t_s=rec["t_s"],
-                        kind=rec["kind"],
-                        payload_json=json.dumps(rec),
-                    )
-                )
-            for ins in frame.get("instructions", []):
-                s.add(
-                    db.EventRow(
-                        session_id=live.row_id,
-                        t_s=ins["at_s"],
-                        kind="instruction",
-                        payload_json=json.dumps(ins),
-                    )
-                )
-            row = s.get(db.SessionRow, live.row_id)
-            assert row is not None
-            row.last_t_s = max(row.last_t_s, float(frame.get("t_s", 0.0)))
-            row.status = "ended" if ended else "walking"
-            if new_updates or ended:
-                prof = s.get(db.Profile, live.user_id)
-                if prof is None:
-                    prof = db.Profile(
-                        user_id=live.user_id, walks=0, walk_s=0.0, updates=0, rejected=0
-                    )
-                    prof.history_json = "[]"
-                    s.add(prof)
-                prof.walk_s = (prof.walk_s or 0.0) + max(0.0, walked - live.counted_s)
-                row.walked_s = walked
-                if new_updates:
-                    buf = io.BytesIO()
-                    np.savez(buf, **live.agent.model.arrays())
-                    prof.model_npz = buf.getvalue()
-                    prof.updates = (prof.updates or 0) + sum(u["accepted"] for u in new_updates)
-                    prof.rejected = (prof.rejected or 0) + sum(
-                        not u["accepted"] for u in new_updates
-                    )
-                    hist = json.loads(prof.history_json or "[]")
-                    hist.extend(_update_record(u) for u in new_updates)
-                    prof.history_json = json.dumps(hist)
-                if ended:
-                    prof.walks = (prof.walks or 0) + 1
-                prof.updated_s = time.time()
-        live.counted_s = walked if (new_updates or ended) else live.counted_s
+        model_npz = None
+        if new_updates:  # read here: the agent is not deciding now, nothing changes it
+            buf = io.BytesIO()
+            np.savez(buf, **agent.model.arrays())
+            model_npz = buf.getvalue()
+        job = Commit(
+            live.row_id,
+            live.user_id,
+            live.unsaved,
+            list(frame.get("instructions", [])),
+            float(frame.get("t_s", 0.0)),
+            ended,
+            new_updates,
+            self.walked_s(live),
+            live.counted_s,
+            model_npz,
+        )
+        live.unsaved = []
+        await self.committer.submit(job)
+        if new_updates or ended:
+            live.counted_s = job.walked_s
         live.saved_updates += len(new_updates)
+
+    def write(self, jobs: list[Commit]) -> None:
+        """Write ``jobs`` in one transaction (in a worker thread): the log and the
+        instructions of all as one bulk insert, the progress of the sessions (estimate
+        times, not decreasing) as one bulk update; a model update or an end also writes
+        the user's profile."""
+        events = [
+            {"session_id": j.session_id, "t_s": t, "kind": kind, "payload_json": json.dumps(p)}
+            for j in jobs
+            for t, kind, p in [
+                *((r["t_s"], r["kind"], r) for r in j.log),
+                *((i["at_s"], "instruction", i) for i in j.instructions),
+            ]
+        ]
+        plain = [j for j in jobs if not (j.new_updates or j.ended)]
+        with self.factory.begin() as s:
+            if events:
+                s.execute(insert(db.EventRow), events)
+            if plain:
+                s.execute(
+                    update(db.SessionRow),
+                    [{"id": j.session_id, "last_t_s": j.t_s, "status": "walking"} for j in plain],
+                )
+            for job in jobs:
+                if job.new_updates or job.ended:
+                    _write_profile(s, job)
+                    s.flush()  # the next job of the same user sees this one's profile
+
+
+@dataclass
+class Commit:
+    """What one session's commit writes (read on the event loop, written in a thread)."""
+
+    session_id: str
+    user_id: str
+    log: list[dict[str, Any]]
+    instructions: list[dict[str, Any]]
+    t_s: float
+    ended: bool
+    new_updates: list[dict[str, Any]]
+    walked_s: float
+    counted_s: float
+    model_npz: bytes | None
+
+
+def _write_profile(s: Any, job: Commit) -> None:
+    """The session's progress and the user's profile after a model update or the end."""
+    row = s.get(db.SessionRow, job.session_id)
+    assert row is not None
+    row.last_t_s = max(row.last_t_s, job.t_s)
+    row.status = "ended" if job.ended else "walking"
+    prof = s.get(db.Profile, job.user_id)
+    if prof is None:
+        prof = db.Profile(user_id=job.user_id, walks=0, walk_s=0.0, updates=0, rejected=0)
+        prof.history_json = "[]"
+        s.add(prof)
+    prof.walk_s = (prof.walk_s or 0.0) + max(0.0, job.walked_s - job.counted_s)
+    row.walked_s = job.walked_s
+    if job.new_updates:
+        prof.model_npz = job.model_npz
+        prof.updates = (prof.updates or 0) + sum(u["accepted"] for u in job.new_updates)
+        prof.rejected = (prof.rejected or 0) + sum(not u["accepted"] for u in job.new_updates)
+        hist = json.loads(prof.history_json or "[]")
+        hist.extend(_update_record(u) for u in job.new_updates)
+        prof.history_json = json.dumps(hist)
+    if job.ended:
+        prof.walks = (prof.walks or 0) + 1
+    prof.updated_s = time.time()
+
+
+class GroupCommit:
+    """The sessions' commits written together: while one transaction is being written
+    (in a worker thread, off the event loop), the commits that come due wait and are
+    then written in the next one. A disk's sync is paid once per transaction, not once
+    per session: 50 sessions at 2 Hz are 100 commits a second."""
+
+    def __init__(self, write: Any) -> None:
+        self._write = write
+        self._jobs: list[tuple[Commit, asyncio.Future[None]]] = []
+        self._wake = asyncio.Event()
+        self._task: asyncio.Task[None] | None = None
+        self.transactions = 0
+        """Transactions written so far."""
+        self.commits = 0
+        """Commits written so far."""
+
+    def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run())
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+
+    async def submit(self, job: Commit) -> None:
+        """Return once ``job`` is committed."""
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._jobs.append((job, fut))
+        self._wake.set()
+        await fut
+
+    async def _run(self) -> None:
+        while True:
+            await self._wake.wait()
+            jobs, self._jobs = self._jobs, []
+            self._wake.clear()
+            if not jobs:
+                continue
+            try:
+                await asyncio.to_thread(self._write, [j for j, _ in jobs])
+            except Exception as e:  # every session of the transaction hears of it
+                for _, fut in jobs:
+                    if not fut.done():
+                        fut.set_exception(e)
+                continue
+            self.transactions += 1
+            self.commits += len(jobs)
+            for _, fut in jobs:
+                if not fut.done():
+                    fut.set_result(None)
 
 
 def _update_record(u: dict[str, Any]) -> dict[str, Any]:
@@ -382,9 +477,11 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
     async def lifespan(app: FastAPI) -> Any:
         await asyncio.to_thread(svc.load, say)
         svc.batcher.start()
+        svc.committer.start()
         say("pingnav service ready")
         yield
         await svc.batcher.stop()
+        await svc.committer.stop()
 
     app = FastAPI(
         title="pingnav guidance service",
@@ -404,12 +501,17 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
     @app.get("/v1/health")
     async def health() -> dict[str, Any]:
         """200 once the service is ready (maps and experts loaded); ``batches``: the PING
-        decisions served together so far (rounds, the largest batch, decisions served)."""
+        decisions served together so far (rounds, the largest batch, decisions served);
+        ``commits``: the sessions' commits and the transactions they were written in."""
         return {
             "status": "ok",
             "ping": svc.models is not None,
             "sessions": len(svc.live),
             "maps": sorted(svc.plans),
+            "commits": {
+                "transactions": svc.committer.transactions,
+                "commits": svc.committer.commits,
+            },
             "batches": {
                 "rounds": svc.batcher.rounds,
                 "largest": svc.batcher.largest,
@@ -625,7 +727,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                 # loop): a resume after a crash then knows everything the app was told
                 if svc.commit_due(live, frame):
                     t1 = time.perf_counter()
-                    await asyncio.to_thread(svc.commit, live, frame)
+                    await svc.commit(live, frame)
                     frame["commit_ms"] = round((time.perf_counter() - t1) * 1000.0, 3)
                 service_ms = (time.perf_counter() - t_recv) * 1000.0
                 svc.service_ms.append(service_ms)
@@ -641,7 +743,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
             live.guide.event(ev.event, ev.t_s)
             live.unsaved.append(event_record(ev.event, ev.t_s))
             return False
-        await asyncio.to_thread(svc.commit, live, {"t_s": ev.t_s}, ended=True)
+        await svc.commit(live, {"t_s": ev.t_s}, ended=True)
         svc.live.pop(live.row_id, None)
         return True
 

@@ -55,6 +55,8 @@ class ReplayStats:
     service_ms: list[float] = field(default_factory=list)
     """The service's time of every estimate, from receiving its frame to sending the
     answer (the decision, its commit, the waits of the service's event loop) [ms]."""
+    commit_ms: list[float] = field(default_factory=list)
+    """The database commit of every estimate that had one [ms]."""
     sent: int = 0
     answered: int = 0
     errors: list[dict[str, Any]] = field(default_factory=list)
@@ -215,6 +217,8 @@ async def replay_walk(
             stats.answered += 1
             stats.decision_ms.append(float(reply.get("decision_ms", 0.0)))
             stats.service_ms.append(float(reply.get("service_ms", 0.0)))
+            if "commit_ms" in reply:
+                stats.commit_ms.append(float(reply["commit_ms"]))
             rw.apply(reply)
             if realtime:
                 lag = t_wall0 + rw.walk.t_s - time.monotonic()

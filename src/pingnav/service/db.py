@@ -114,7 +114,11 @@ def open_db(url: str) -> sessionmaker[Session]:
 def _sqlite_pragmas(dbapi_conn: object, _record: object) -> None:
     cur = dbapi_conn.cursor()  # type: ignore[attr-defined]
     cur.execute("PRAGMA journal_mode=WAL")  # readers do not wait for the writer
-    cur.execute("PRAGMA synchronous=FULL")  # a commit survives a kill
+    # a committed transaction is in the WAL file (the OS's page cache) when commit returns,
+    # so it survives the process being killed; the WAL is synced to the disk at
+    # checkpoints, so a power loss may take back the last transactions. FULL would sync
+    # at every commit: on a shared disk 5-150 ms each, which the answers would wait for
+    cur.execute("PRAGMA synchronous=NORMAL")
     cur.execute("PRAGMA foreign_keys=ON")
     cur.close()
 
