@@ -32,7 +32,7 @@ from pingnav.building.route import Route
 from pingnav.errors import PingnavError
 from pingnav.service import db
 from pingnav.service.auth import bearer, new_token, token_hash
-from pingnav.service.batcher import Batcher
+from pingnav.service.batcher import Batcher, Gatherer
 from pingnav.service.config import ServiceConfig, ServiceError, default_db_url
 from pingnav.service.guide import Guide, event_record, run_alone
 from pingnav.service.protocol import AppEvent, BadMessage, parse
@@ -96,7 +96,10 @@ class Service:
         self.live: dict[str, Live] = {}
         self.models: dict[str, Any] | None = None
         self.batcher = Batcher(config.batch_window_ms / 1000.0)
-        self.committer = GroupCommit(self.write)
+        self.committer: Gatherer[Commit] = Gatherer(self.write)
+        """The sessions' commits due at the same time, written in one transaction: a
+        disk's sync is paid once per transaction, not once per session (50 sessions at
+        2 Hz are 100 commits a second)."""
         self.decision_ms: list[float] = []
         """The decision of every estimate (the policy's computation) [ms]."""
         self.service_ms: list[float] = []
@@ -236,7 +239,7 @@ class Service:
         (estimates with what the policy said, app events: what a resume replays), its
         progress and, when the agent's model was updated, the profile; all in one
         transaction, shared with the commits of the other sessions that are due at the
-        same time (:class:`GroupCommit`)."""
+        same time (``Service.committer``)."""
         if not self.commit_due(live, frame, ended=ended):
             return
         agent = live.agent
@@ -264,7 +267,7 @@ class Service:
             live.counted_s = job.walked_s
         live.saved_updates += len(new_updates)
 
-    def write(self, jobs: list[Commit]) -> None:
+    def write(self, jobs: list[Commit]) -> list[tuple[bool, Any]]:
         """Write ``jobs`` in one transaction (in a worker thread): the log and the
         instructions of all as one bulk insert, the progress of the sessions (estimate
         times, not decreasing) as one bulk update; a model update or an end also writes
@@ -290,6 +293,7 @@ class Service:
                 if job.new_updates or job.ended:
                     _write_profile(s, job)
                     s.flush()  # the next job of the same user sees this one's profile
+        return [(True, None)] * len(jobs)
 
 
 @dataclass
@@ -331,61 +335,6 @@ def _write_profile(s: Any, job: Commit) -> None:
     if job.ended:
         prof.walks = (prof.walks or 0) + 1
     prof.updated_s = time.time()
-
-
-class GroupCommit:
-    """The sessions' commits written together: while one transaction is being written
-    (in a worker thread, off the event loop), the commits that come due wait and are
-    then written in the next one. A disk's sync is paid once per transaction, not once
-    per session: 50 sessions at 2 Hz are 100 commits a second."""
-
-    def __init__(self, write: Any) -> None:
-        self._write = write
-        self._jobs: list[tuple[Commit, asyncio.Future[None]]] = []
-        self._wake = asyncio.Event()
-        self._task: asyncio.Task[None] | None = None
-        self.transactions = 0
-        """Transactions written so far."""
-        self.commits = 0
-        """Commits written so far."""
-
-    def start(self) -> None:
-        self._task = asyncio.get_running_loop().create_task(self._run())
-
-    async def stop(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except asyncio.CancelledError:
-                pass
-
-    async def submit(self, job: Commit) -> None:
-        """Return once ``job`` is committed."""
-        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-        self._jobs.append((job, fut))
-        self._wake.set()
-        await fut
-
-    async def _run(self) -> None:
-        while True:
-            await self._wake.wait()
-            jobs, self._jobs = self._jobs, []
-            self._wake.clear()
-            if not jobs:
-                continue
-            try:
-                await asyncio.to_thread(self._write, [j for j, _ in jobs])
-            except Exception as e:  # every session of the transaction hears of it
-                for _, fut in jobs:
-                    if not fut.done():
-                        fut.set_exception(e)
-                continue
-            self.transactions += 1
-            self.commits += len(jobs)
-            for _, fut in jobs:
-                if not fut.done():
-                    fut.set_result(None)
 
 
 def _update_record(u: dict[str, Any]) -> dict[str, Any]:
@@ -508,10 +457,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
             "ping": svc.models is not None,
             "sessions": len(svc.live),
             "maps": sorted(svc.plans),
-            "commits": {
-                "transactions": svc.committer.transactions,
-                "commits": svc.committer.commits,
-            },
+            "commits": {"transactions": svc.committer.rounds, "commits": svc.committer.served},
             "batches": {
                 "rounds": svc.batcher.rounds,
                 "largest": svc.batcher.largest,

@@ -1,36 +1,46 @@
-"""Decisions of concurrent sessions served together, as the engine batches walkers.
+"""Work of concurrent sessions served together: their PING decisions (as the engine
+batches walkers) and their database commits.
 
-Sessions hand :meth:`Batcher.submit` a :mod:`pingnav.planning.batch` computation (a
-generator that yields model requests and returns its answer). Computations that arrive
-within ``window_s`` of each other are stepped in lockstep in one worker thread: round
-after round, every pending request is handed to :func:`pingnav.planning.batch.execute`
-at once (compatible requests in one model call), so the event loop keeps serving the
-sockets while the models run.
+A :class:`Gatherer` takes jobs from the event loop; jobs that arrive within ``window_s``
+of the first, or while the previous gathering is being served, are served together in
+one worker thread, so that the event loop keeps serving the sockets meanwhile.
+
+:class:`Batcher`: sessions hand it a :mod:`pingnav.planning.batch` computation (a
+generator that yields model requests and returns its answer); a gathering is stepped in
+lockstep, round after round, every pending request handed to
+:func:`pingnav.planning.batch.execute` at once (compatible requests in one model call).
 """
 
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Generator
-from typing import Any
+from collections.abc import Callable, Generator
+from typing import Any, Generic, TypeVar
 
 from pingnav.planning.batch import execute
 
+J = TypeVar("J")
 
-class Batcher:
-    """Lockstep execution of computations submitted from the event loop."""
 
-    def __init__(self, window_s: float) -> None:
+class Gatherer(Generic[J]):
+    """Jobs submitted from the event loop, served together by ``serve`` (in a worker
+    thread): ``serve(jobs)`` returns ``(True, value)`` or ``(False, exception)`` per job;
+    an exception it raises fails every job of the gathering."""
+
+    def __init__(
+        self, serve: Callable[[list[J]], list[tuple[bool, Any]]], window_s: float = 0.0
+    ) -> None:
+        self.serve = serve
         self.window_s = window_s
-        self._jobs: list[tuple[Generator[Any, Any, Any], asyncio.Future[Any]]] = []
+        self._jobs: list[tuple[J, asyncio.Future[Any]]] = []
         self._wake = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         self.rounds = 0
-        """Batches served so far."""
+        """Gatherings served so far."""
         self.largest = 0
-        """Most computations served in one batch."""
+        """Most jobs served in one gathering."""
         self.served = 0
-        """Computations served so far."""
+        """Jobs served so far."""
 
     def start(self) -> None:
         self._task = asyncio.get_running_loop().create_task(self._run())
@@ -43,10 +53,10 @@ class Batcher:
             except asyncio.CancelledError:
                 pass
 
-    async def submit(self, gen: Generator[Any, Any, Any]) -> Any:
-        """The value ``gen`` returns, its requests served with those of other sessions."""
+    async def submit(self, job: J) -> Any:
+        """The value of ``job``, served with the jobs of other sessions."""
         fut: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
-        self._jobs.append((gen, fut))
+        self._jobs.append((job, fut))
         self._wake.set()
         return await fut
 
@@ -62,7 +72,10 @@ class Batcher:
             self.rounds += 1
             self.largest = max(self.largest, len(jobs))
             self.served += len(jobs)
-            results = await asyncio.to_thread(serve_lockstep, [g for g, _ in jobs])
+            try:
+                results = await asyncio.to_thread(self.serve, [j for j, _ in jobs])
+            except Exception as e:  # every job of the gathering hears of it
+                results = [(False, e)] * len(jobs)
             for (_, fut), (ok, value) in zip(jobs, results, strict=True):
                 if fut.done():
                     continue
@@ -70,6 +83,13 @@ class Batcher:
                     fut.set_result(value)
                 else:
                     fut.set_exception(value)
+
+
+class Batcher(Gatherer[Generator[Any, Any, Any]]):
+    """Lockstep execution of the computations submitted from the event loop."""
+
+    def __init__(self, window_s: float) -> None:
+        super().__init__(serve_lockstep, window_s)
 
 
 def serve_lockstep(gens: list[Generator[Any, Any, Any]]) -> list[tuple[bool, Any]]:
