@@ -2,7 +2,9 @@
 
 Tables: ``users`` (a token's SHA-256, never the token), ``maps`` (uploaded map files),
 ``sessions`` (a walk: user, map, route ends, policy, status, how far it got),
-``session_events`` (every instruction given, in order) and ``profiles`` (a user's
+``session_events`` (the session's log in order: every instruction given, kind
+``instruction``; every estimate with what the policy said at its ticks, ``estimate``; the
+app's events, ``event``: what a resumed session replays) and ``profiles`` (a user's
 personalized model as ``.npz`` bytes with its counters, replaced in one transaction after
 every model update). :func:`open_db` upgrades the schema to the newest migration.
 """
@@ -80,6 +82,7 @@ class EventRow(Base):
     session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
     t_s: Mapped[float] = mapped_column(Float)
     kind: Mapped[str] = mapped_column(String(16))
+    """``instruction``, ``estimate`` or ``event``."""
     payload_json: Mapped[str] = mapped_column(Text)
 
 
@@ -111,7 +114,11 @@ def open_db(url: str) -> sessionmaker[Session]:
 def _sqlite_pragmas(dbapi_conn: object, _record: object) -> None:
     cur = dbapi_conn.cursor()  # type: ignore[attr-defined]
     cur.execute("PRAGMA journal_mode=WAL")  # readers do not wait for the writer
-    cur.execute("PRAGMA synchronous=FULL")  # a commit survives a kill
+    # a committed transaction is in the WAL file (the OS's page cache) when commit returns,
+    # so it survives the process being killed; the WAL is synced to the disk at
+    # checkpoints, so a power loss may take back the last transactions. FULL would sync
+    # at every commit: on a shared disk 5-150 ms each, which the answers would wait for
+    cur.execute("PRAGMA synchronous=NORMAL")
     cur.execute("PRAGMA foreign_keys=ON")
     cur.close()
 
