@@ -21,17 +21,17 @@ from pingnav.data.schema import (
     samples_frame,
     save_dataset,
 )
+from pingnav.data.subevents import SubeventConfig, SubeventsNotFound, detect_turn_subevents
 from pingnav.errors import PingnavError
 from pingnav.experiments.formative import (
     MEASURES,
+    FormativeConfig,
     FormativeError,
-    SubeventsNotFound,
     analyze,
     choose_and_test,
     classify_instruction,
-    detect_turn_subevents,
     format_p,
-    main,
+    run,
     run_formative,
 )
 from pingnav.mdp.actions import Direction, Instruction, InstructionType
@@ -386,15 +386,32 @@ def test_real_weallwalk_cane_users(shared_data: Path, tmp_path: Path) -> None:
     assert m["tests"]["reaction_s/all_turns"]["test"] in ("anova", "kruskal")
 
 
-def test_main_runs_on_a_saved_dataset(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_run_on_a_saved_dataset_matches_run_formative(tmp_path: Path) -> None:
+    """The contract's ``run`` reads the dataset folder of its config and writes what
+    ``run_formative`` writes on the loaded dataset, config.json naming the folder."""
     ds = synthetic_users({"A": 1.0, "B": 2.0}, {"A": 1.0, "B": 1.0}, n_turns=3)
     folder = save_dataset(ds, tmp_path / "ds")
+    seen: list[tuple[str, int, int]] = []
     out = tmp_path / "out"
-    assert main([str(folder), "--out", str(out), "--window-s", "5"]) == 0
-    assert "Differences between users" in capsys.readouterr().out
-    assert json.loads((out / "config.json").read_text())["window_s"] == 5.0
-    assert main([str(tmp_path / "missing"), "--out", str(tmp_path / "o2")]) == 2
-    assert "pingnav: error:" in capsys.readouterr().err
+    m = run(
+        FormativeConfig(dataset_dir=folder, window_s=5.0),
+        out,
+        progress=lambda *a: seen.append(a),
+    )
+    assert seen == [("formative", 0, 1), ("formative", 1, 1)]
+    for name in OUTPUT_FILES:
+        assert (out / name).is_file(), name
+    assert "Differences between users" in (out / "report.md").read_text(encoding="utf-8")
+    config = json.loads((out / "config.json").read_text())
+    assert config["window_s"] == 5.0 and config["dataset_dir"] == str(folder)
+    assert config["subevents"] == json.loads(json.dumps(SubeventConfig().__dict__))
+    direct = run_formative(ds, tmp_path / "direct", window_s=5.0)
+    assert (out / "metrics.json").read_bytes() == (
+        tmp_path / "direct" / "metrics.json"
+    ).read_bytes()
+    assert m == direct
+    with pytest.raises(PingnavError):
+        run(FormativeConfig(dataset_dir=tmp_path / "missing"), tmp_path / "o2")
 
 
 # ---------------------------------------------------------------------------- bad input
@@ -443,7 +460,7 @@ def test_turn_onsets_match_the_simulated_walkers_own() -> None:
     rotation onset (its TURN_ONSET event) for most turns."""
     from pingnav.building.default import ROUTES, default_building
     from pingnav.building.route import plan_route
-    from pingnav.experiments.formative import SubeventConfig, _collect
+    from pingnav.experiments.formative import _collect
     from pingnav.mdp.state import Pose
     from pingnav.planning.navcog import NavCogPolicy
     from pingnav.sensing.particle_filter import Localizer
