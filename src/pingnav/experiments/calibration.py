@@ -1,40 +1,19 @@
 """Calibration of the simulated walkers on the real long-cane users of WeAllWalk.
 
-The same statistics are computed, by the same code, on two kinds of walks:
-
-- **real**: the WeAllWalk walks of the cane users (group WC, subjects 1, 2, 3, 5, 6, 7,
-  8, 9, 10): heel strikes and segments from the annotations, heading from the phone's
-  rotation rate about the vertical (:func:`pingnav.data.weallwalk.heading_track`);
-- **simulated**: ``n_sim_walkers`` cane users drawn by
-  :func:`pingnav.walkers.profile.sample_population`, each walking the single-floor routes
-  of the embedded building in :data:`SIM_ROUTES`, guided by a scripted guide that knows
-  the true pose (as an ideal NavCog would): "Proceed N meters, and turn left" after each
-  turn, "Turn left" when the walker is ``turn_lead_m`` + ``turn_lead_s`` x its speed
-  before the corner, the heading-reached vibration when the heading is within
-  ``vibration_tolerance_deg`` of the corridor's, and a corrective turn when the walker
-  heads more than 60 deg off the route, or is more than 1.5 m off it heading 30 deg away
-  from a point 4 m ahead on it, for 2.5 s. Turn segments are the rotation +-1.5 s
-  (:attr:`CalibrationConfig.turn_pad_s`); straight segments lie between them.
-
-Per person (real subject or simulated walker), statistics (:data:`STATISTICS`): rates
-pool all the person's walks; per-segment statistics take the person's median over
-segments (robust to the few annotated segments holding several corrections). The
-comparison reports, per statistic, the mean and SD over persons and their number.
-
-Outputs in ``out_dir`` (each written atomically): ``metrics.json`` (keys in
-:data:`METRICS_KEYS`), ``calibration.md`` (the table), ``calibration.png`` (box plots,
-real against simulated, per statistic) and ``config.json`` (the resolved configuration).
-
-Run: ``python -m pingnav.experiments.calibration --out out/calibration``.
+The same gait statistics (:mod:`pingnav.data.gait`) are computed on WeAllWalk's cane
+users and on simulated cane users walking routes of the embedded building with a scripted
+guide (:class:`ScriptedGuide`), and compared. The method, the statistics and the outputs
+are in ``docs/calibration.md``; the report and figure are made by
+:mod:`pingnav.report.calibration`. Run it with ``pingnav walkers calibrate`` or
+:func:`run`.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import re
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +22,7 @@ import numpy as np
 from pingnav.building.default import default_building
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route, plan_route, wrap_angle
+from pingnav.data.gait import GaitConfig, WalkRecord, own_stop_statistics, person_statistics
 from pingnav.data.weallwalk import (
     BLIND_GROUP,
     heading_track,
@@ -51,11 +31,30 @@ from pingnav.data.weallwalk import (
     read_sensors,
 )
 from pingnav.errors import PingnavError, check_field
-from pingnav.fsio import write_json_atomic, write_text_atomic, write_with
+from pingnav.experiments.contract import Progress
+from pingnav.experiments.runner import FoldRunner
+from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 from pingnav.mdp.actions import Direction, Instruction, InstructionType
 from pingnav.mdp.state import Pose
+from pingnav.planning.base import RouteTracker
+from pingnav.report.calibration import calibration_report, plot_calibration
 from pingnav.walkers.profile import ASSUMED_CANE_STEP_M, WalkerProfile, sample_population
 from pingnav.walkers.walker import EventKind, Walker, shared_rasters
+
+__all__ = [
+    "CANE_SUBJECTS",
+    "METRICS_KEYS",
+    "PAPER_FIGURES",
+    "SIM_ROUTES",
+    "STATISTICS",
+    "CalibrationConfig",
+    "ScriptedGuide",
+    "over_rotation_probe",
+    "real_walks",
+    "run",
+    "run_calibration",
+    "simulate_walk",
+]
 
 CANE_SUBJECTS: tuple[int, ...] = (1, 2, 3, 5, 6, 7, 8, 9, 10)
 """WeAllWalk's long-cane users."""
@@ -199,8 +198,8 @@ class CalibrationConfig:
 
     weallwalk_root: str
     """The WeAllWalk folder (with ``xml/`` and ``sensor/``)."""
-    out_dir: str
-    """Where the outputs go."""
+    out_dir: str = ""
+    """Where the outputs go (:func:`run` sets it to its ``out_dir``)."""
     seed: int = 0
     """Root seed of every random stream."""
     n_sim_walkers: int = 9
@@ -248,145 +247,20 @@ class CalibrationConfig:
         check_field(self.seed >= 0, "seed (--seed)", self.seed, "a non-negative integer")
         check_field(self.sim_dt_s > 0, "sim_dt_s", self.sim_dt_s, "positive")
 
-
-@dataclass
-class WalkRecord:
-    """What the statistics need of one walk, real or simulated."""
-
-    person: str
-    t_start_s: float
-    t_end_s: float
-    step_times_s: np.ndarray
-    """Heel-strike times [s], sorted."""
-    step_distance_m: np.ndarray | None
-    """Distance walked at each heel strike [m] (simulated walks), or None (real)."""
-    heading_t_s: np.ndarray
-    heading_rad: np.ndarray
-    """Unwrapped heading [rad] at ``heading_t_s``."""
-    straight_windows: list[tuple[float, float]] = field(default_factory=list)
-    turn_windows: list[tuple[float, float, float]] = field(default_factory=list)
-    """(start_s, end_s, angle_deg) of each turn segment."""
-    corrections: int = 0
-    """Corrective turns the scripted guide gave (simulated walks)."""
-    external_windows: list[tuple[float, float]] = field(default_factory=list)
-    """(start_s, end_s) of annotated events with a cause outside the walker (real walks,
-    :data:`EXTERNAL_CAUSE`)."""
+    @property
+    def gait(self) -> GaitConfig:
+        """The thresholds of the gait statistics."""
+        return GaitConfig(
+            step_length_m=self.step_length_m,
+            stop_gap_s=self.stop_gap_s,
+            smooth_s=self.smooth_s,
+            straight_trim_s=self.straight_trim_s,
+            min_straight_s=self.min_straight_s,
+            right_angle_range_deg=self.right_angle_range_deg,
+        )
 
 
 # ---------------------------------------------------------------------- statistics
-
-
-def _smooth(h: np.ndarray, t: np.ndarray, window_s: float) -> np.ndarray:
-    if len(t) < 2:
-        return h.copy()
-    dt = float(np.median(np.diff(t)))
-    k = max(1, round(window_s / dt))
-    if k <= 1 or len(h) < k:
-        return h.copy()
-    pad = np.pad(h, (k // 2, k - 1 - k // 2), mode="edge")
-    return np.convolve(pad, np.ones(k) / k, mode="valid")
-
-
-def _rise_time(t: np.ndarray, h: np.ndarray) -> float | None:
-    """Time for ``h`` to go from 10 % to 90 % of its change over the window."""
-    if len(h) < 3:
-        return None
-    rel = h - h[0]
-    total = rel[-1]
-    if abs(total) < math.radians(20.0):
-        return None
-    frac = rel / total
-    i10 = int(np.argmax(frac >= 0.1))
-    i90 = int(np.argmax(frac >= 0.9))
-    if i90 <= i10:
-        return None
-    return float(t[i90] - t[i10])
-
-
-def person_statistics(walks: Sequence[WalkRecord], cfg: CalibrationConfig) -> dict[str, float]:
-    """The :data:`STATISTICS` of one person's walks (NaN where there is nothing to measure)."""
-    short_sum = 0.0
-    short_n = 0
-    short_dist = 0.0
-    gap_n = 0
-    gap_sum = 0.0
-    total_s = 0.0
-    turn_durations: list[float] = []
-    drifts: list[float] = []
-    sds: list[float] = []
-    lo, hi = cfg.right_angle_range_deg
-    for w in walks:
-        st = w.step_times_s
-        total_s += w.t_end_s - w.t_start_s
-        if len(st) >= 2:
-            gaps = np.diff(st)
-            short = gaps < cfg.stop_gap_s
-            short_sum += float(gaps[short].sum())
-            short_n += int(short.sum())
-            if w.step_distance_m is not None:
-                short_dist += float(np.diff(w.step_distance_m)[short].sum())
-            else:
-                short_dist += cfg.step_length_m * int(short.sum())
-            gap_n += int((~short).sum())
-            gap_sum += float(gaps[~short].sum())
-        hs = _smooth(w.heading_rad, w.heading_t_s, cfg.smooth_s)
-        t = w.heading_t_s
-        for a, b, deg in w.turn_windows:
-            if not lo <= abs(deg) <= hi:
-                continue
-            i, j = np.searchsorted(t, [a, b])
-            rt = _rise_time(t[i:j], hs[i:j])
-            if rt is not None:
-                turn_durations.append(rt)
-        for a, b in w.straight_windows:
-            a2, b2 = a + cfg.straight_trim_s, b - cfg.straight_trim_s
-            if b2 - a2 < cfg.min_straight_s:
-                continue
-            i, j = np.searchsorted(t, [a2, b2])
-            if j - i < 10:
-                continue
-            tt, hh = t[i:j], np.degrees(hs[i:j])
-            coef = np.polyfit(tt - tt[0], hh, 1)
-            drifts.append(abs(float(coef[0])))
-            sds.append(float(np.std(hh - np.polyval(coef, tt - tt[0]))))
-    nan = math.nan
-    cadence = short_n / short_sum if short_sum > 0 else nan
-    return {
-        "cadence_steps_per_s": cadence,
-        "speed_mps": short_dist / short_sum if short_sum > 0 else nan,
-        "turn_duration_s": float(np.median(turn_durations)) if turn_durations else nan,
-        "stops_per_min": gap_n / (total_s / 60.0) if total_s > 0 else nan,
-        "stopped_share": gap_sum / total_s if total_s > 0 else nan,
-        "heading_drift_deg_per_s": float(np.median(drifts)) if drifts else nan,
-        "heading_sd_deg": float(np.median(sds)) if sds else nan,
-    }
-
-
-def own_stop_statistics(walks: Sequence[WalkRecord], cfg: CalibrationConfig) -> dict[str, float]:
-    """Stops per minute and stopped share of one person's walks without the stops that
-    overlap an externally caused annotated event; also the counts."""
-    n_all = n_ext = 0
-    s_all = s_ext = 0.0
-    total_s = 0.0
-    for w in walks:
-        total_s += w.t_end_s - w.t_start_s
-        st = w.step_times_s
-        for k in np.nonzero(np.diff(st) >= cfg.stop_gap_s)[0]:
-            a, b = float(st[k]), float(st[k + 1])
-            n_all += 1
-            s_all += b - a
-            if any(fa <= b and fb >= a for fa, fb in w.external_windows):
-                n_ext += 1
-                s_ext += b - a
-    minutes = total_s / 60.0
-    return {
-        "stops_per_min": (n_all - n_ext) / minutes if minutes > 0 else math.nan,
-        "stopped_share": (s_all - s_ext) / total_s if total_s > 0 else math.nan,
-        "stops": float(n_all),
-        "external_stops": float(n_ext),
-        "stopped_s": s_all,
-        "external_stopped_s": s_ext,
-    }
 
 
 def _summary(
@@ -440,13 +314,17 @@ def real_walks(root: Path, cfg: CalibrationConfig) -> dict[str, list[WalkRecord]
 
 
 class ScriptedGuide:
-    """An ideal guide for one single-floor route: it knows the walker's true pose."""
+    """An ideal guide for one single-floor route: it knows the walker's true pose.
+
+    Its progress along the route is the walker's projection onto the route's legs near
+    the progress so far (:meth:`pingnav.planning.base.RouteTracker.locate_on_leg`), and
+    it never goes back.
+    """
 
     def __init__(self, route: Route, cfg: CalibrationConfig) -> None:
         self.route = route
         self.cfg = cfg
-        self.pts = np.asarray(route.points, dtype=float)
-        self.cum = np.asarray(route.cum_m, dtype=float)
+        self.tracker = RouteTracker(route)
         self.turns = list(route.turns)
         self.next_turn = 0
         self.s_m = 0.0
@@ -460,19 +338,17 @@ class ScriptedGuide:
         self.done = False
         self.n_corrections = 0
 
-    def _progress(self, x: float, y: float) -> float:
+    def _progress(self, pose: Pose) -> float:
+        """Progress along the route [m]: the walker's projection onto the nearest of the
+        route's legs from 3 m behind the progress so far to 6 m ahead of it, never going
+        back; sets ``off_route_m``, the distance to that leg [m]."""
         best_d, best_s = math.inf, self.s_m
-        for k in range(len(self.pts) - 1):
-            s0, s1 = self.cum[k], self.cum[k + 1]
-            if s1 < self.s_m - 3.0 or s0 > self.s_m + 6.0 or s1 <= s0:
+        for leg in self.tracker.legs:
+            if leg.end_m < self.s_m - 3.0 or leg.start_m > self.s_m + 6.0:
                 continue
-            a, b = self.pts[k], self.pts[k + 1]
-            d = b - a
-            u = float(np.clip(((x - a[0]) * d[0] + (y - a[1]) * d[1]) / float(d @ d), 0, 1))
-            px, py = a[0] + u * d[0], a[1] + u * d[1]
-            dist = math.hypot(x - px, y - py)
-            if dist < best_d:
-                best_d, best_s = dist, s0 + u * (s1 - s0)
+            s_m, offset_m = self.tracker.locate_on_leg(pose.x, pose.y, leg.index)
+            if abs(offset_m) < best_d:
+                best_d, best_s = abs(offset_m), s_m
         self.off_route_m = best_d
         return max(self.s_m, best_s)
 
@@ -494,7 +370,7 @@ class ScriptedGuide:
         """What to say at this step (before it is simulated)."""
         pose = walker.pose
         t = walker.t_s
-        self.s_m = self._progress(pose.x, pose.y)
+        self.s_m = self._progress(pose)
         out: list[Instruction] = []
         if self.s_m >= self.route.length_m - 1.0:
             self.done = True
@@ -686,36 +562,40 @@ def over_rotation_probe(
 # ---------------------------------------------------------------------- the run
 
 
-def run_calibration(
-    weallwalk_root: Path, out_dir: Path, *, seed: int = 0, n_sim_walkers: int = 9
+def run(
+    config: CalibrationConfig,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Compute the statistics on the real and on simulated cane users, compare them and
-    write ``metrics.json``, ``calibration.md``, ``calibration.png`` and ``config.json``
-    into ``out_dir``. Returns the metrics."""
-    cfg = CalibrationConfig(
-        weallwalk_root=str(weallwalk_root),
-        out_dir=str(out_dir),
-        seed=seed,
-        n_sim_walkers=n_sim_walkers,
-    )
+    write ``metrics.json``, ``report.md`` (also as ``calibration.md``),
+    ``calibration.png`` and ``config.json`` (``config`` with ``out_dir`` set to
+    ``out_dir``) into ``out_dir``; ``progress`` is told after each simulated walker. The
+    walkers run in this process: ``runner`` is ignored. Returns the metrics."""
+    cfg = replace(config, out_dir=str(out_dir))
     out_dir = Path(out_dir)
-    real = real_walks(Path(weallwalk_root), cfg)
+    root = Path(cfg.weallwalk_root)
+    real = real_walks(root, cfg)
     if not real:
-        raise PingnavError("no cane-user walks found", file=weallwalk_root)
-    real_stats = {p: person_statistics(ws, cfg) for p, ws in real.items()}
-    own = {p: own_stop_statistics(ws, cfg) for p, ws in real.items()}
+        raise PingnavError("no cane-user walks found", file=root)
+    real_stats = {p: person_statistics(ws, cfg.gait) for p, ws in real.items()}
+    own = {p: own_stop_statistics(ws, cfg.gait) for p, ws in real.items()}
     own_summary: dict[str, Any] = _summary(own, ("stops_per_min", "stopped_share"))
     for key in ("stops", "external_stops", "stopped_s", "external_stopped_s"):
         own_summary[key] = round(sum(v[key] for v in own.values()), 3)
+    if progress:
+        progress("calibration", 0, cfg.n_sim_walkers)
 
     plan = default_building()
     routes = [plan_route(plan, a, b) for a, b in cfg.sim_routes]
     for (a, b), route in zip(cfg.sim_routes, routes, strict=True):
         if route.floor_changes:
             raise ValueError(f"calibration route {a} -> {b} changes floors")
-    streams = np.random.SeedSequence(seed).spawn(1 + n_sim_walkers)
+    streams = np.random.SeedSequence(cfg.seed).spawn(1 + cfg.n_sim_walkers)
     profiles = sample_population(
-        np.random.default_rng(streams[0]), n_sim_walkers, guide_dog_share=0.0
+        np.random.default_rng(streams[0]), cfg.n_sim_walkers, guide_dog_share=0.0
     )
     sim_stats: dict[str, dict[str, float]] = {}
     events: dict[str, list[float]] = {k: [] for k in PAPER_FIGURES}
@@ -740,7 +620,9 @@ def run_calibration(
             corrections += rec.corrections
             for k, v in _turn_event_stats(walker).items():
                 events[k].extend(v)
-        sim_stats[person] = person_statistics(recs, cfg)
+        sim_stats[person] = person_statistics(recs, cfg.gait)
+        if progress:
+            progress("calibration", i + 1, cfg.n_sim_walkers)
 
     real_summary = _summary(real_stats)
     sim_summary = _summary(sim_stats)
@@ -792,145 +674,37 @@ def run_calibration(
             "sim_routes": [list(r) for r in cfg.sim_routes],
         },
         "discrepancies": discrepancies,
-        "seed": seed,
+        "seed": cfg.seed,
         "counts": {
             "real_subjects": len(real),
             "real_walks": sum(len(v) for v in real.values()),
-            "sim_walkers": n_sim_walkers,
+            "sim_walkers": cfg.n_sim_walkers,
             "sim_walks": n_sim_walks,
             "sim_walks_cut_off": n_cut,
             "sim_corrective_turns": corrections,
         },
     }
+    config_plain = plain(cfg)
+    report = calibration_report(metrics, config_plain)
+    write_text_atomic(out_dir / "report.md", report)
+    write_text_atomic(out_dir / "calibration.md", report)
+    write_with(
+        out_dir / "calibration.png", lambda p: plot_calibration(metrics, real_stats, sim_stats, p)
+    )
+    write_json_atomic(out_dir / "config.json", config_plain)
     write_json_atomic(out_dir / "metrics.json", metrics)
-    write_text_atomic(out_dir / "calibration.md", _markdown(metrics, cfg))
-    write_with(out_dir / "calibration.png", lambda p: _figure(real_stats, sim_stats, p))
-    write_json_atomic(out_dir / "config.json", _jsonable(asdict(cfg)))
     return metrics
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    return obj
-
-
-def _fmt(v: float | None, nd: int = 3) -> str:
-    return "-" if v is None else f"{v:.{nd}f}"
-
-
-def _markdown(metrics: dict[str, Any], cfg: CalibrationConfig) -> str:
-    lines = [
-        "# Calibration: simulated cane walkers against WeAllWalk's cane users",
-        "",
-        f"Real: {metrics['counts']['real_subjects']} WeAllWalk cane users "
-        f"({metrics['counts']['real_walks']} walks). Simulated: {cfg.n_sim_walkers} cane "
-        f"walkers x {len(cfg.sim_routes)} routes of the embedded building (seed {cfg.seed}). "
-        "Mean and SD are over persons.",
-        "",
-        "| statistic | unit | real mean | real SD | n | sim mean | sim SD | n |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    for stat, (unit, _) in STATISTICS.items():
-        r, s = metrics["real"][stat], metrics["simulated"][stat]
-        lines.append(
-            f"| {stat} | {unit} | {_fmt(r['mean'])} | {_fmt(r['sd'])} | {r['n']} | "
-            f"{_fmt(s['mean'])} | {_fmt(s['sd'])} | {s['n']} |"
-        )
-    own = metrics["real_own_stops"]
-    lines += [
-        "",
-        f"Real stops without the {own['external_stops']:.0f} of {own['stops']:.0f} that overlap "
-        "an annotated external cause (experimenters' words, people passing, adjusting the "
-        f"cane): {_fmt(own['stops_per_min']['mean'])} per minute (SD "
-        f"{_fmt(own['stops_per_min']['sd'])}), stopped share "
-        f"{_fmt(own['stopped_share']['mean'])} (SD {_fmt(own['stopped_share']['sd'])}).",
-    ]
-    lines += [
-        "",
-        "Literature figures, simulated walks only (events pooled):",
-        "",
-        "| figure | paper mean | paper SD | sim mean | sim SD | n |",
-        "|---|---:|---:|---:|---:|---:|",
-    ]
-    for k, v in metrics["paper"].items():
-        lines.append(
-            f"| {k} | {v['paper_mean']:.2f} | {v['paper_sd']:.2f} | {_fmt(v['sim_mean'], 2)} | "
-            f"{_fmt(v['sim_sd'], 2)} | {v['n']} |"
-        )
-    lines += ["", "## Definitions", ""]
-    for stat, (unit, d) in STATISTICS.items():
-        lines.append(f"- **{stat}** [{unit or '-'}]: {d}.")
-    lines += [
-        "",
-        "## Assumptions",
-        "",
-        f"- Step length of real cane users: {cfg.step_length_m} m (assumed).",
-        f"- Stop: a gap between heel strikes of at least {cfg.stop_gap_s} s.",
-        f"- Heading smoothed over {cfg.smooth_s} s; straight segments trimmed by "
-        f"{cfg.straight_trim_s} s, at least {cfg.min_straight_s} s long.",
-        "",
-        "## Remaining differences",
-        "",
-    ]
-    if not metrics["discrepancies"]:
-        lines.append("None larger than half the real SD.")
-    for d in metrics["discrepancies"]:
-        lines.append(
-            f"- **{d['statistic']}**: real {d['real_mean']:.3f}, simulated "
-            f"{d['sim_mean']:.3f}. {d['why']}"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def _figure(
-    real: dict[str, dict[str, float]], sim: dict[str, dict[str, float]], path: Path
-) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    stats = list(STATISTICS)
-    cols = 4
-    rows = math.ceil(len(stats) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
-    rng = np.random.default_rng(0)  # jitter of the dots only
-    for k, stat in enumerate(stats):
-        ax = axes[k // cols][k % cols]
-        data = [
-            [v[stat] for v in real.values() if math.isfinite(v[stat])],
-            [v[stat] for v in sim.values() if math.isfinite(v[stat])],
-        ]
-        ax.boxplot(data, tick_labels=["real", "sim"], widths=0.5)
-        for j, d in enumerate(data):
-            ax.scatter(
-                np.full(len(d), j + 1.0) + rng.uniform(-0.12, 0.12, len(d)), d, s=10, alpha=0.7
-            )
-        unit = STATISTICS[stat][0]
-        ax.set_title(stat.replace("_", " ") + (f" [{unit}]" if unit else ""), fontsize=9)
-    for k in range(len(stats), rows * cols):
-        axes[k // cols][k % cols].axis("off")
-    fig.suptitle("WeAllWalk cane users (real) vs simulated cane walkers, one dot per person")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m pingnav.experiments.calibration --out DIR [--root R] [--seed S] [--n N]``."""
-    ap = argparse.ArgumentParser(description="Calibrate simulated walkers on WeAllWalk.")
-    ap.add_argument("--root", type=Path, default=Path("../shared/data/weallwalk"))
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--n", type=int, default=9, help="simulated walkers")
-    args = ap.parse_args(argv)
-    m = run_calibration(args.root, args.out, seed=args.seed, n_sim_walkers=args.n)
-    print((args.out / "calibration.md").read_text(encoding="utf-8"))
-    print(f"{len(m['discrepancies'])} discrepancies; wrote {args.out}")
-
-
-if __name__ == "__main__":
-    main()
+def run_calibration(
+    weallwalk_root: Path, out_dir: Path, *, seed: int = 0, n_sim_walkers: int = 9
+) -> dict[str, Any]:
+    """:func:`run` with the default :class:`CalibrationConfig` but for the WeAllWalk
+    folder, the seed and the number of simulated walkers. Returns the metrics."""
+    cfg = CalibrationConfig(
+        weallwalk_root=str(weallwalk_root),
+        out_dir=str(out_dir),
+        seed=seed,
+        n_sim_walkers=n_sim_walkers,
+    )
+    return run(cfg, Path(out_dir))
