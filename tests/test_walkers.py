@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
-from dataclasses import replace
+from dataclasses import FrozenInstanceError, replace
 
 import numpy as np
 import pytest
@@ -23,12 +23,15 @@ from pingnav.walkers import (
     EventKind,
     ProfileError,
     Walker,
+    WalkerConfig,
+    WalkerMode,
     WalkerProfile,
     floors_between,
     sample_population,
     sample_profile,
     shared_rasters,
 )
+from pingnav.walkers.config import DEFAULT_WALKER_CONFIG
 
 DT = 0.1
 TURN_TYPES = ("turn", "diagonal_turn", "slight_turn")
@@ -390,7 +393,7 @@ def test_an_early_turn_with_no_opening_ahead_is_given_up_never_walked_back(
 ) -> None:
     """Walking east along the basement's main corridor (3 m wide), told "Turn left" where
     the left wall goes on to the corridor's end: it turns into the wall, turns back east,
-    trails the wall for at most TRAIL_SEARCH_M, gives the turn up and walks on east; it
+    trails the wall for at most WalkerConfig.trail_search_m, gives the turn up and walks on east; it
     never turns back west by itself while the way east is open."""
     w = Walker(plan, steady(), Pose(26.0, 0.0, 0.0, -1), np.random.default_rng(0))
     poses = run(w, 20.0, {0: [Instruction(InstructionType.TURN, Direction.LEFT, 90.0)]})
@@ -535,8 +538,8 @@ def test_elevator_message_is_followed_within_reach_of_the_estimate(
 
 def test_elevator_message_heard_out_of_reach_is_remembered_a_while(plan: FloorPlan) -> None:
     """14 m from the elevator the message is out of reach, but remembered for
-    ELEVATOR_MEMORY_S: walking toward the elevator, the walker comes within reach 6 s later
-    and rides; walking away, it does not, and the request lapses."""
+    WalkerConfig.elevator_memory_s: walking toward the elevator, the walker comes within
+    reach 6 s later and rides; walking away, it does not, and the request lapses."""
     toward = Walker(plan, steady(), Pose(14.0, 0.0, math.pi, -1), np.random.default_rng(0))
     run(toward, 40.0, {0: [Instruction(InstructionType.INFORMATION, floor=3)]})
     assert events(toward, EventKind.IGNORED)[0].info["reason"] == "no connector near"
@@ -549,6 +552,29 @@ def test_elevator_message_heard_out_of_reach_is_remembered_a_while(plan: FloorPl
     run(away, 60.0, {0: [Instruction(InstructionType.INFORMATION, floor=3)]})
     assert not events(away, EventKind.TO_ELEVATOR)
     assert away.pose.floor == -1  # back past the elevator after 10 s, it does not ride
+
+
+def test_walker_config_varies_the_shared_constants(plan: FloorPlan) -> None:
+    """WalkerConfig is frozen; its defaults are the calibrated walker's. With a longer
+    elevator reach, the message heard 14 m from the elevator (out of the default 8 m reach)
+    sends the walker there at once; WalkerMode says when it rides."""
+    cfg = WalkerConfig()
+    assert cfg == DEFAULT_WALKER_CONFIG and cfg.elevator_reach_m == 8.0
+    with pytest.raises(FrozenInstanceError):
+        cfg.elevator_reach_m = 15.0  # type: ignore[misc]
+    far = replace(cfg, elevator_reach_m=15.0)
+    w = Walker(plan, steady(), Pose(14.0, 0.0, 0.0, -1), np.random.default_rng(0), config=far)
+    assert w.config is far and w.mode is WalkerMode.WALK
+    modes = []
+    sched = {0: [Instruction(InstructionType.INFORMATION, floor=3)]}
+    for k in range(600):
+        w.step(DT, sched.get(k))
+        modes.append(w.mode)
+    go = events(w, EventKind.TO_ELEVATOR)
+    assert len(go) == 1 and go[0].t_s == 0.0 and not go[0].info["remembered"]
+    assert go[0].info["distance_m"] == pytest.approx(14.0, abs=0.5)
+    assert WalkerMode.TO_LIFT in modes and WalkerMode.RIDE in modes
+    assert w.pose.floor == 3 and w.mode is WalkerMode.WALK and not w.riding
 
 
 def test_walk_to_the_elevator_follows_the_corridor_round_a_corner() -> None:

@@ -1,6 +1,7 @@
 """Simulated blind walkers: profiles of what differs between users, populations of them,
 and the walker that reacts to instructions in a building."""
 
+from pingnav.walkers.config import WalkerConfig
 from pingnav.walkers.profile import (
     ProfileError,
     WalkerProfile,
@@ -11,6 +12,7 @@ from pingnav.walkers.walker import (
     EventKind,
     Walker,
     WalkerEvent,
+    WalkerMode,
     floors_between,
     shared_rasters,
 )
@@ -19,7 +21,9 @@ __all__ = [
     "EventKind",
     "ProfileError",
     "Walker",
+    "WalkerConfig",
     "WalkerEvent",
+    "WalkerMode",
     "WalkerProfile",
     "floors_between",
     "sample_population",

@@ -201,6 +201,7 @@ class WalkerProfile:
 
     @property
     def is_guide_dog(self) -> bool:
+        """True for a guide-dog user (else a long-cane user)."""
         return self.mobility_aid == "guide_dog"
 
     # ------------------------------------------------------------------ (de)serialisation
@@ -431,7 +432,8 @@ def _sigmoid(v: float) -> float:
 def sample_profile(
     rng: np.random.Generator, *, aid: str = "cane", wide: bool = False
 ) -> WalkerProfile:
-    """Draw one user's profile from :data:`CANE_POPULATION` or :data:`GUIDE_DOG_POPULATION`.
+    """One user's profile drawn with ``rng`` from :data:`CANE_POPULATION` or
+    :data:`GUIDE_DOG_POPULATION`; raises :class:`ProfileError` for an unknown ``aid``.
 
     ``aid`` is "cane" or "guide_dog". ``wide=True`` doubles every between-user spread and
     widens the bounds (stress tests: very slow or fast, very late, strongly veering users).
@@ -544,7 +546,8 @@ def sample_population(
     wide: bool = False,
     guide_dog_share: float = 1.0 / 9.0,
 ) -> list[WalkerProfile]:
-    """Draw ``n`` diverse profiles.
+    """``n`` diverse profiles drawn with ``rng`` (a list; ValueError for a negative ``n``
+    or a share outside [0, 1]).
 
     ``guide_dog_share`` of them (rounded; the paper's study had one guide-dog user among
     nine) use a guide dog, at places drawn at random; the rest use a long cane.
