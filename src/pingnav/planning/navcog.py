@@ -65,191 +65,37 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
-from shapely.geometry import LineString
-
 from pingnav.building.graph import CorridorGraph, Endpoint
-from pingnav.building.model import FloorPlan, LandmarkType, LinkKind
+from pingnav.building.model import FloorPlan, LinkKind
 from pingnav.building.route import FloorChange, Route, plan_route, wrap_angle
 from pingnav.errors import NoRoute, RouteError
 from pingnav.mdp.actions import Direction, Instruction, InstructionType
 from pingnav.mdp.state import Pose
 from pingnav.planning.base import Leg, Observation, RouteTracker, TrackPoint
+from pingnav.planning.navcog_config import DEFAULT_CONFIG, NavCogConfig
+from pingnav.planning.navcog_route import destination_name, route_items
+from pingnav.planning.navcog_speech import (
+    P_ACTION,
+    P_APPROACHING,
+    P_ARRIVAL,
+    P_COUNTDOWN,
+    P_HEADING,
+    P_POI,
+    P_PROCEED,
+    P_REROUTE,
+    P_VEER,
+    STALE_BELOW,
+    VIB_ONSET,
+    VIB_REACHED,
+    SpeechEvent,
+    same_message,
+)
 
 __all__ = ["DEFAULT_CONFIG", "NavCogConfig", "NavCogPolicy"]
 
 _RAD = math.pi / 180.0
-
-# priorities of speech (higher wins the single waiting slot)
-_P_ARRIVAL = 9
-_P_REROUTE = 8
-_P_ACTION = 7
-_P_HEADING = 6
-_P_PROCEED = 5
-_P_APPROACHING = 4
-_P_COUNTDOWN = 3
-_P_VEER = 2
-_P_POI = 1
-_STALE_BELOW = _P_PROCEED
-"""Messages of lower priority than this go stale while waiting."""
-
-_VIB_ONSET = Instruction(InstructionType.VIBRATE_TURN_ONSET)
-_VIB_REACHED = Instruction(InstructionType.VIBRATE_HEADING_REACHED)
-
-_NEAR_END_OK = frozenset(
-    {LandmarkType.DOOR, LandmarkType.RAMP, LandmarkType.TACTILE_PAVING, LandmarkType.PILLAR}
-)
-"""Landmark types announced even near a leg's end (NavCog: doors, ramps, braille blocks,
-obstacles); others there are left to the turn or arrival message."""
-
-
-@dataclass(frozen=True)
-class NavCogConfig:
-    """NavCog3's constants (distances in metres, angles in degrees, times in seconds)."""
-
-    approaching_distance_m: float = 6.0
-    """APPROACHING_DISTANCE_THRESHOLD: "approaching" this far before a leg's end."""
-    approaching_speed_gain_s: float = 2.0
-    """The approaching distance grows by this many seconds of walking above 1 m/s."""
-    approaching_heading_deg: float = 45.0
-    """"Approaching" only with a heading error under this."""
-    approached_distance_m: float = 2.0
-    """APPROACHED_DISTANCE_THRESHOLD: countdown margin and smallest countdown mark."""
-    turn_lead_s: float = 2.0
-    """The turn command comes this many seconds of walking before the turn (2 v)."""
-    min_turn_distance_m: float = 0.6
-    """The turn command comes at least this close to the turn."""
-    no_approaching_distance_m: float = 6.0
-    """NO_APPROACHING_DISTANCE_THRESHOLD: legs shorter than this get no "approaching"."""
-    connector_approaching_m: float = 3.0
-    """Approaching distance on escalator and stair legs."""
-    connector_turn_m: float = 2.0
-    """Turn-command distance on escalator and stair legs."""
-    countdown_skip_m: float = 7.0
-    """PREVENT_REMAINING_DISTANCE_EVENT_FOR_FIRST_N_METERS."""
-    countdown_interval_m: float = 15.0
-    """REMAINING_DISTANCE_INTERVAL: countdown step."""
-    no_andturn_distance_m: float = 4.0
-    """NO_ANDTURN_DISTANCE_THRESHOLD: ", and <turn>" only when the distance is above this."""
-    max_andturn_distance_m: float = 50.0
-    """... and below this."""
-    ignore_first_leg_m: float = 3.0
-    """IGNORE_FIRST_LINK_LENGTH_THRESHOLD: a first leg shorter than this that ends in a turn
-    is not announced; guidance starts with the next leg (from a re-route's snapped start)."""
-    poi_announce_distance_m: float = 4.0
-    """POI_ANNOUNCE_DISTANCE: landmarks and obstacles this far ahead are announced."""
-    poi_announce_interval_s: float = 20.0
-    """POI_ANNOUNCE_MIN_INTERVAL: between announcements of one landmark."""
-    poi_side_deg: float = 30.0
-    """Landmarks beyond this bearing from the walker's heading are left/right."""
-    obstacle_reach_m: float = 2.5
-    """Obstacles within this distance of a leg are announced on it."""
-    change_heading_deg: float = 30.0
-    """CHANGE_HEADING_THRESHOLD: heading error asking for a turn at a leg's start."""
-    turn_side_deg: float = 67.5
-    """Heading errors above this ask for "turn left/right", below it "bear left/right"."""
-    turn_around_deg: float = 135.0
-    """Heading errors above this ask for "turn around"."""
-    adjust_heading_margin_deg: float = 20.0
-    """ADJUST_HEADING_MARGIN: heading error under which a turn counts as done."""
-    off_route_m: float = 6.0
-    """OFF_ROUTE_THRESHOLD: a leg starts ("proceed") only this close to the route."""
-    reroute_m: float = 6.0
-    """REROUTE_DISTANCE_THRESHOLD: farther than this from the route re-plans from the
-    estimate."""
-    reroute_delay_s: float = 1.0
-    """The estimate must stay that far for this long before re-planning (a filter of
-    single-update localization jumps; NavCog waits 10 s)."""
-    off_route_interval_s: float = 10.0
-    """OFF_ROUTE_ANNOUNCE_MIN_INTERVAL: between re-plans."""
-    announce_reroute: bool = True
-    """Say "Rerouting" (an information message) on re-planning."""
-    back_detection_m: float = 5.0
-    """BACK_DETECTION_THRESHOLD: walking back this far along the route is the wrong way."""
-    back_detection_heading_deg: float = 120.0
-    """BACK_DETECTION_HEADING_THRESHOLD: ... when heading more than this off the route (at
-    the walker's position along the route) ..."""
-    back_detection_s: float = 2.0
-    """... for at least this long [s] (a filter of heading-estimate swings)."""
-    back_leg_m: float = 3.0
-    """The tracker goes back to the previous leg once the estimate is farther than this from
-    the current one ..."""
-    back_leg_margin_m: float = 1.0
-    """... and nearer to the previous leg by more than this (``RouteTracker``)."""
-    step_back_heading_deg: float = 45.0
-    """Back on an earlier leg (the tracker), the navigation steps back to it (the turn at its
-    end to be made again) unless the walker heads within this of the current leg's
-    direction (then the estimate is taken to lag behind a turn just made)."""
-    repeat_action_s: float = 15.0
-    """REPEAT_ACTION_TIME_INTERVAL: a turn or heading request not yet followed is repeated
-    after this long; and walking a leg, the policy is never silent for longer while the
-    walker makes no progress along it (``progress_m``): "Proceed N meters" is repeated (or
-    the heading asked for, when it is more than ``change_heading_deg`` off)."""
-    progress_m: float = 2.0
-    """Progress along the route counts in steps of this [m] (estimate jitter of a standing
-    walker is not progress)."""
-    skip_turn_after_m: float = 3.0
-    """A turn counts as done, without the heading-reached vibration, once the estimate has
-    gone this far along the next leg (heading estimates may never come within 20 deg)."""
-    veer_width_m: float = 3.0
-    """Corridor width of the veering rule."""
-    veer_narrow_width_m: float = 1.0
-    """... on links narrower than ``veer_narrow_link_m``."""
-    veer_narrow_link_m: float = 2.0
-    """Links narrower than this use ``veer_narrow_width_m``."""
-    veer_offset_ratio: float = 1.0
-    """Veering when |lateral offset| / width grows past this."""
-    veer_heading_min_deg: float = 20.0
-    """... and the heading error (pointing away from the route) is at least this ..."""
-    veer_heading_max_deg: float = 60.0
-    """... and at most this."""
-    veer_interval_s: float = 5.0
-    """At most one veering correction this often."""
-    veer_amount_max_deg: float = 30.0
-    """Amount of the correction: the heading error, capped at this."""
-    speed_window: int = 30
-    """Walking speed: net displacement over this many updates, divided by their time."""
-    max_speed_mps: float = 2.0
-    """Walking speed cap."""
-    min_speed_mps: float = 0.2
-    """Speeds below this count as standing (0)."""
-    arrival_distance_m: float = 2.0
-    """Arrival within this distance of the goal along the route."""
-    stale_after_s: float = 3.0
-    """Low-priority speech waiting longer than this is dropped."""
-
-
-DEFAULT_CONFIG = NavCogConfig()
-
-
-class _Event:
-    """A speech instruction waiting for its turn."""
-
-    __slots__ = ("expires_s", "gen", "instr", "key", "priority")
-
-    def __init__(
-        self, priority: int, instr: Instruction, expires_s: float, gen: int, key: str
-    ) -> None:
-        self.priority = priority
-        self.instr = instr
-        self.expires_s = expires_s
-        self.gen = gen
-        self.key = key
-
-
-@dataclass(frozen=True)
-class _Item:
-    """A landmark or obstacle to announce on a leg."""
-
-    at_m: float
-    x: float
-    y: float
-    key: str
-    type: InstructionType
-    subject: str
-    near_end_ok: bool
 
 
 class NavCogPolicy:
@@ -308,7 +154,7 @@ class NavCogPolicy:
         self._plan = plan
         self._graph = None
         self._goal: Endpoint = route.goal
-        self._dest_name = _destination_name(plan, route)
+        self._dest_name = destination_name(plan, route)
         self._poi_last: dict[str, float] = {}
         """Per landmark key: when it was last announced [s]."""
         self._poi_near: set[str] = set()
@@ -317,7 +163,7 @@ class NavCogPolicy:
         self._speech_end = -math.inf
         self._said_t = -math.inf
         """Onset of the policy's last utterance [s]."""
-        self._queue: list[_Event] = []
+        self._queue: list[SpeechEvent] = []
         self._veer_last = -math.inf
         self._last_reroute = -math.inf
         self._off_since: float | None = None
@@ -334,7 +180,7 @@ class NavCogPolicy:
         if self.done or self._route is None:
             return []
         out: list[Instruction] = []
-        events: list[_Event] = []
+        events: list[SpeechEvent] = []
         t = obs.t_s
         e = obs.estimate
         v = self._update_speed(t, e)
@@ -371,7 +217,7 @@ class NavCogPolicy:
         self._leg_step = [i for i, st in enumerate(self._steps) if isinstance(st, Leg)]
         """Per leg index, its index in ``_steps``."""
         self._first_step = 0
-        self._items = _route_items(self._plan, route, self._tracker, c)
+        self._items = route_items(self._plan, route, self._tracker, c)
         self._step_i = -1
         self._new_step_state()
 
@@ -397,7 +243,7 @@ class NavCogPolicy:
         """When the last repeat for want of progress was asked for [s]."""
 
     def _start(
-        self, t: float, e: Pose, tp: TrackPoint, out: list[Instruction], ev: list[_Event]
+        self, t: float, e: Pose, tp: TrackPoint, out: list[Instruction], ev: list[SpeechEvent]
     ) -> None:
         first = 0
         steps = self._steps
@@ -419,7 +265,7 @@ class NavCogPolicy:
         e: Pose,
         tp: TrackPoint,
         out: list[Instruction],
-        ev: list[_Event],
+        ev: list[SpeechEvent],
         *,
         after_turn: bool,
     ) -> None:
@@ -439,7 +285,7 @@ class NavCogPolicy:
             self._say(
                 ev,
                 t,
-                _P_ACTION,
+                P_ACTION,
                 Instruction(InstructionType.INFORMATION, subject=subject, floor=to),
             )
             return
@@ -457,7 +303,7 @@ class NavCogPolicy:
         tp: TrackPoint,
         v: float,
         out: list[Instruction],
-        ev: list[_Event],
+        ev: list[SpeechEvent],
     ) -> None:
         step = self._steps[self._step_i] if self._step_i < len(self._steps) else None
         if step is None:
@@ -474,7 +320,7 @@ class NavCogPolicy:
         e: Pose,
         tp: TrackPoint,
         out: list[Instruction],
-        ev: list[_Event],
+        ev: list[SpeechEvent],
     ) -> None:
         if e.floor == fc.to_floor:
             self._enter(self._step_i + 1, t, e, tp, out, ev, after_turn=False)
@@ -491,7 +337,7 @@ class NavCogPolicy:
         tp: TrackPoint,
         v: float,
         out: list[Instruction],
-        ev: list[_Event],
+        ev: list[SpeechEvent],
     ) -> None:
         c = self.config
         if not tp.on_route_floor or e.floor != leg.floor or tp.distance_m > c.reroute_m:
@@ -524,7 +370,7 @@ class NavCogPolicy:
             return
         if self._bearing:
             if abs_err < c.adjust_heading_margin_deg:
-                out.append(_VIB_REACHED)
+                out.append(VIB_REACHED)
                 self._bearing = False
                 self._cmd = None
                 self._activate(leg, t, tp, ev)
@@ -540,7 +386,7 @@ class NavCogPolicy:
         if self._waiting_turn:
             nh = leg.next_heading_rad if leg.next_heading_rad is not None else tp.route_heading_rad
             if abs(wrap_angle(e.heading_rad - nh)) / _RAD < c.adjust_heading_margin_deg:
-                out.append(_VIB_REACHED)
+                out.append(VIB_REACHED)
                 self._enter(self._step_i + 1, t, e, tp, out, ev, after_turn=True)
             elif (
                 s >= leg.end_m + c.skip_turn_after_m
@@ -578,11 +424,11 @@ class NavCogPolicy:
                 if leg.turn is None:  # a floor change (or, defensively, nothing) follows
                     self._enter(self._step_i + 1, t, e, tp, out, ev, after_turn=True)
                     return
-                out.append(_VIB_ONSET)
+                out.append(VIB_ONSET)
                 cmd = Instruction.turn(leg.turn.angle_deg, style="navcog")
                 self._waiting_turn = True
                 self._cmd, self._cmd_vibrate, self._cmd_t = cmd, True, t
-                self._say(ev, t, _P_ACTION, cmd)
+                self._say(ev, t, P_ACTION, cmd)
                 return
             if not self._approached and length >= c.no_approaching_distance_m:
                 if leg.on_connector:
@@ -599,7 +445,7 @@ class NavCogPolicy:
                         else (Direction.LEFT if turn.angle_deg > 0 else Direction.RIGHT)
                     )
                     self._say(
-                        ev, t, _P_APPROACHING, Instruction(InstructionType.APPROACHING, direction)
+                        ev, t, P_APPROACHING, Instruction(InstructionType.APPROACHING, direction)
                     )
                     return
         # countdown
@@ -607,7 +453,7 @@ class NavCogPolicy:
             self._say(
                 ev,
                 t,
-                _P_COUNTDOWN,
+                P_COUNTDOWN,
                 Instruction(InstructionType.FORWARD, Direction.AHEAD, self._mark),
             )
             self._mark = self._next_mark(d)
@@ -625,13 +471,13 @@ class NavCogPolicy:
             math.floor((d - c.countdown_skip_m) / c.countdown_interval_m) * c.countdown_interval_m
         )
 
-    def _activate(self, leg: Leg, t: float, tp: TrackPoint, ev: list[_Event]) -> None:
+    def _activate(self, leg: Leg, t: float, tp: TrackPoint, ev: list[SpeechEvent]) -> None:
         """Start walking ``leg``: "Proceed N meters[, and <turn>]" (or the destination's
         distance on the last leg) and the first countdown mark."""
         self._activated = True
         s = max(tp.s_m, leg.start_m) if tp.on_route_floor else leg.start_m
         d = max(leg.end_m - s, 0.0)
-        self._say(ev, t, _P_PROCEED, self._proceed(leg, d))
+        self._say(ev, t, P_PROCEED, self._proceed(leg, d))
         self._mark = self._next_mark(d)
         self._max_s = s
         self._prog_s, self._prog_t = s, t
@@ -659,7 +505,7 @@ class NavCogPolicy:
         return Instruction(InstructionType.SLIGHT_TURN, direction, a)
 
     def _request_heading(
-        self, err: float, t: float, ev: list[_Event], cmd: Instruction | None = None
+        self, err: float, t: float, ev: list[SpeechEvent], cmd: Instruction | None = None
     ) -> None:
         """Ask for a turn towards the route's heading (``err`` = estimate - route, rad), or
         for ``cmd``; the leg goes on once the heading error is under the margin."""
@@ -667,20 +513,20 @@ class NavCogPolicy:
             cmd = self._heading_instruction(err)
         self._bearing = True
         self._cmd, self._cmd_vibrate, self._cmd_t = cmd, False, t
-        self._say(ev, t, _P_HEADING, cmd)
+        self._say(ev, t, P_HEADING, cmd)
 
     def _repeat(
-        self, t: float, out: list[Instruction], ev: list[_Event], err: float | None = None
+        self, t: float, out: list[Instruction], ev: list[SpeechEvent], err: float | None = None
     ) -> None:
         """Repeat the pending command after ``repeat_action_s``: a turn as it was, a heading
         request as the heading error ``err`` now asks."""
         if self._cmd is not None and t - self._cmd_t >= self.config.repeat_action_s:
             if self._cmd_vibrate:
-                out.append(_VIB_ONSET)
+                out.append(VIB_ONSET)
             elif err is not None:
                 self._cmd = self._heading_instruction(err)
             self._cmd_t = t
-            self._say(ev, t, _P_ACTION if self._cmd_vibrate else _P_HEADING, self._cmd)
+            self._say(ev, t, P_ACTION if self._cmd_vibrate else P_HEADING, self._cmd)
 
     def _wrong_way(self, t: float, s: float, on_leg: bool) -> bool:
         """BACK_DETECTION: more than ``back_detection_m`` back from the furthest progress,
@@ -712,7 +558,7 @@ class NavCogPolicy:
             return False
         return abs(wrap_angle(e.heading_rad - legs[k - 1].heading_end_rad)) / _RAD > lim
 
-    def _turn_around(self, err: float, t: float, ev: list[_Event]) -> None:
+    def _turn_around(self, err: float, t: float, ev: list[SpeechEvent]) -> None:
         """The wrong way: "turn around" (TURN 180 deg, to the side ``err`` asks); the leg
         goes on ("Proceed ...") once the walker faces the route."""
         self.wrong_ways += 1
@@ -773,7 +619,7 @@ class NavCogPolicy:
             self._check_heading = not behind
         return self._tracker.legs[j]
 
-    def _stalled(self, leg: Leg, t: float, s: float, err: float, ev: list[_Event]) -> None:
+    def _stalled(self, leg: Leg, t: float, s: float, err: float, ev: list[SpeechEvent]) -> None:
         """REPEAT_ACTION while walking a leg: after ``repeat_action_s`` without speech or
         progress, repeat "Proceed N meters" (or ask for the heading when it is off)."""
         c = self.config
@@ -784,15 +630,15 @@ class NavCogPolicy:
         if abs(err) / _RAD > c.change_heading_deg:
             self._request_heading(err, t, ev)
         else:
-            self._say(ev, t, _P_PROCEED, self._proceed(leg, max(leg.end_m - s, 0.0)))
+            self._say(ev, t, P_PROCEED, self._proceed(leg, max(leg.end_m - s, 0.0)))
 
-    def _arrive(self, t: float, ev: list[_Event]) -> None:
+    def _arrive(self, t: float, ev: list[SpeechEvent]) -> None:
         if not self._arrival_queued:
             self._arrival_queued = True
             instr = Instruction(InstructionType.INFORMATION, subject="You have arrived")
-            self._say(ev, t, _P_ARRIVAL, instr, key="arrival")
+            self._say(ev, t, P_ARRIVAL, instr, key="arrival")
 
-    def _announce(self, leg: Leg, t: float, e: Pose, s: float, ev: list[_Event]) -> bool:
+    def _announce(self, leg: Leg, t: float, e: Pose, s: float, ev: list[SpeechEvent]) -> bool:
         """Landmarks and obstacles within reach ahead on ``leg``; one per update."""
         items = self._items[leg.index]
         if not items:
@@ -818,13 +664,15 @@ class NavCogPolicy:
                 else:
                     direction = Direction.AHEAD
                 instr = Instruction(it.type, direction, subject=it.subject)
-                self._say(ev, t, _P_POI, instr, key=it.key)
+                self._say(ev, t, P_POI, instr, key=it.key)
                 found = True
             elif ahead < -reach or ahead > reach:
                 near.discard(it.key)  # left behind: may be announced again after the interval
         return found
 
-    def _veer(self, t: float, tp: TrackPoint, out: list[Instruction], ev: list[_Event]) -> bool:
+    def _veer(
+        self, t: float, tp: TrackPoint, out: list[Instruction], ev: list[SpeechEvent]
+    ) -> bool:
         """A veering correction when due (True when given)."""
         c = self.config
         if t - self._veer_last < c.veer_interval_s:
@@ -839,13 +687,13 @@ class NavCogPolicy:
         if (err > 0.0) != (off > 0.0):  # already heading back towards the route
             return False
         self._veer_last = t
-        out.append(_VIB_ONSET)
+        out.append(VIB_ONSET)
         direction = Direction.RIGHT if off > 0.0 else Direction.LEFT
         amount = min(abs(err), c.veer_amount_max_deg)
-        self._say(ev, t, _P_VEER, Instruction(InstructionType.SLIGHT_TURN, direction, amount))
+        self._say(ev, t, P_VEER, Instruction(InstructionType.SLIGHT_TURN, direction, amount))
         return True
 
-    def _off_route(self, t: float, e: Pose, out: list[Instruction], ev: list[_Event]) -> None:
+    def _off_route(self, t: float, e: Pose, out: list[Instruction], ev: list[SpeechEvent]) -> None:
         """Re-plan from the estimate once it has been off the route long enough."""
         c = self.config
         if self._off_since is None:
@@ -866,7 +714,7 @@ class NavCogPolicy:
         self._start(t, e, tp, out, ev)
         if c.announce_reroute:  # after _start: it belongs to the new route's first step
             notice = Instruction(InstructionType.INFORMATION, subject="Rerouting")
-            self._say(ev, t, _P_REROUTE, notice)
+            self._say(ev, t, P_REROUTE, notice)
 
     def _replan(self, e: Pose) -> Route | None:
         """A route from the estimate to the goal: ``plan_route(plan, "x,y,floor", goal)``;
@@ -889,13 +737,13 @@ class NavCogPolicy:
 
     # ------------------------------------------------------------------ speech
     def _say(
-        self, ev: list[_Event], t: float, priority: int, instr: Instruction, key: str = ""
+        self, ev: list[SpeechEvent], t: float, priority: int, instr: Instruction, key: str = ""
     ) -> None:
-        expires = t + self.config.stale_after_s if priority < _STALE_BELOW else math.inf
-        ev.append(_Event(priority, instr, expires, self._gen, key))
+        expires = t + self.config.stale_after_s if priority < STALE_BELOW else math.inf
+        ev.append(SpeechEvent(priority, instr, expires, self._gen, key))
 
     def _emit(
-        self, t: float, speaking: bool, out: list[Instruction], ev: list[_Event]
+        self, t: float, speaking: bool, out: list[Instruction], ev: list[SpeechEvent]
     ) -> list[Instruction]:
         """Vibrations now; at most one utterance, and none while one plays."""
         queue = self._queue
@@ -912,17 +760,17 @@ class NavCogPolicy:
             self._said_t = t
             self._speech_end = t + chosen.instr.duration_s()
             self._spoken(chosen, t)
-            cands = [x for x in cands if not _same(x, chosen)]
-        kept: list[_Event] = []
+            cands = [x for x in cands if not same_message(x, chosen)]
+        kept: list[SpeechEvent] = []
         for x in cands:
             if len(kept) == self.queue_size:
                 break
-            if not any(_same(x, y) for y in kept):
+            if not any(same_message(x, y) for y in kept):
                 kept.append(x)
         self._queue = kept
         return out
 
-    def _spoken(self, ev: _Event, t: float) -> None:
+    def _spoken(self, ev: SpeechEvent, t: float) -> None:
         if ev.key == "arrival":
             self.done = True
         elif ev.key:
@@ -948,85 +796,3 @@ class NavCogPolicy:
                     v = 0.0
         self.speed_mps = v
         return v
-
-
-# ---------------------------------------------------------------------------- helpers
-def _same(a: _Event, b: _Event) -> bool:
-    """Two messages say the same (the same instruction, or about the same landmark)."""
-    return a.instr == b.instr or (bool(a.key) and a.key == b.key)
-
-
-def _destination_name(plan: FloorPlan, route: Route) -> str:
-    """The goal's landmark name ("" when none): the landmark the goal names, else the
-    nearest named landmark within 2.5 m of it on its floor."""
-    g = route.goal
-    lm = plan.landmark(g.spec) if g.spec else None
-    if lm is not None:
-        return lm.name
-    best, name = 2.5, ""
-    for lm in plan.landmarks_on(g.floor):
-        dist = math.hypot(lm.x - g.x, lm.y - g.y)
-        if lm.name and dist <= best:
-            best, name = dist, lm.name
-    return name
-
-
-def _route_items(
-    plan: FloorPlan, route: Route, tracker: RouteTracker, config: NavCogConfig
-) -> list[list[_Item]]:
-    """Per leg, the landmarks and obstacles to announce on it, by distance along."""
-    legs = tracker.legs
-    items: list[list[_Item]] = [[] for _ in legs]
-    obstacle_xy: list[tuple[int, float, float]] = []
-    pts = route.points
-    for ob in plan.obstacles:
-        cen = ob.polygon.centroid
-        obstacle_xy.append((ob.floor, float(cen.x), float(cen.y)))
-        for lg in legs:
-            if lg.floor != ob.floor:
-                continue
-            line = LineString(pts[lg.seg_lo : lg.seg_hi + 1])
-            if ob.polygon.distance(line) <= config.obstacle_reach_m:
-                s, _ = tracker.locate_on_leg(float(cen.x), float(cen.y), lg.index)
-                items[lg.index].append(
-                    _Item(
-                        s,
-                        float(cen.x),
-                        float(cen.y),
-                        f"obstacle:{ob.id}",
-                        InstructionType.OBSTACLE,
-                        ob.kind,
-                        True,
-                    )
-                )
-                break
-    eps = 1e-6
-    for nl in route.landmarks:
-        lm = nl.landmark
-        if lm.type is LandmarkType.PILLAR and any(
-            f == lm.floor and math.hypot(x - lm.x, y - lm.y) < 1.0 for f, x, y in obstacle_xy
-        ):
-            continue  # the obstacle itself is announced
-        for lg in legs:
-            if lg.floor == lm.floor and lg.start_m - eps <= nl.at_m <= lg.end_m + eps:
-                kind = (
-                    InstructionType.OBSTACLE
-                    if lm.type is LandmarkType.PILLAR
-                    else InstructionType.LANDMARK
-                )
-                subject = lm.name or lm.type.value.replace("_", " ")
-                items[lg.index].append(
-                    _Item(
-                        nl.at_m,
-                        lm.x,
-                        lm.y,
-                        f"landmark:{lm.id}",
-                        kind,
-                        subject,
-                        lm.type in _NEAR_END_OK,
-                    )
-                )
-                break
-    for lst in items:
-        lst.sort(key=lambda it: (it.at_m, it.key))
-    return items
