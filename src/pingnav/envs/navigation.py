@@ -1,75 +1,10 @@
 """A Gymnasium environment: guide a simulated blind walker along a route with instructions.
 
-The walk is the engine's (:class:`pingnav.engine.walk.GuidedWalk`, whose speech channel
-drops rather than queues here): the walker
-(:class:`~pingnav.walkers.walker.Walker`) moves every ``dt_s`` (0.1 s), hearing the
-instruction that starts at the beginning of the step; every ``localizer_period_s``
-(0.5 s) the phone's sensors (:class:`~pingnav.sensing.phone.PhoneSensors`) are read and
-the particle filter (:class:`~pingnav.sensing.particle_filter.Localizer`) updates its
-estimate. The agent takes the place of the policy: it acts every ``decision_period_s``
-(0.5 s), so one :meth:`NavigationEnv.step` advances the walk by 5 walker steps, and the
-localizer updates at the end of each step. It sees only what the app sees (the estimate,
-the route, its own speech), never the true pose or the walker's profile.
-
-**Actions** are indices into :data:`~pingnav.mdp.vocabulary.PLANNER_VOCABULARY`
-(``Discrete(12)``: 0 silence, forward, turns, slight and diagonal turns, u-turn,
-approaching left/right, floor change). An instruction starts at the beginning of the step.
-Speech does not overlap: an instruction asked for while an utterance plays is *dropped*
-(not queued; ``info["dropped"]``). When spoken, "forward" says the estimated distance left
-to the end of the current leg ("Proceed N meters"; the vocabulary's fixed 10 m with
-``fill_forward_distance=False`` or off the route's floors) and "floor change" names the
-floor the route goes to next from the estimate's floor ("Take the elevator to floor N").
-Vibrations are not actions (a walker that waits for the heading-reached vibration turns
-on until its own sense stops it).
-
-**Observation** (``Box`` float32 of :data:`OBS_SIZE` = 38; :data:`OBS_FIELDS` names them):
-
-==========  ==================================================================
- 0, 1       estimated x, y [m] relative to the route's start (``route.points[0]``)
- 2, 3       cos, sin of the estimated heading
- 4          estimated floor
- 5          route progress ``s_m / route.length_m`` in [0, 1] (the estimate projected
-            by a :class:`~pingnav.planning.base.RouteTracker`)
- 6          signed lateral offset from the route [m], left positive, clipped to
-            +-``OFFSET_CLIP_M`` (50 m, also when the estimate's floor has no route part)
- 7          heading error to the route [rad] in [-pi, pi) (estimate less route)
- 8          planar distance [m] from the estimate to the next waypoint (the first ahead
-            of the progress, :func:`~pingnav.mdp.reward.next_waypoint_index`; the
-            destination once all are behind)
- 9, 10      cos, sin of the bearing to that waypoint relative to the estimated heading
-            (1, 0 when on it)
- 11         speaking flag (1 while an utterance plays)
- 12         time until the speech ends [s] (0 when silent), at most 60 s
- 13         time since the last instruction started [s] (since the episode start before
-            the first), at most ``max_time_s``
- 14 .. 37   the 24 ego-centric obstacle bins at the estimate (8 sectors x 3 rings,
-            :class:`~pingnav.dynamics.spec.SurroundingsEncoder` with
-            ``FeatureSpec(surroundings="obstacles")``), 0 or 1
-==========  ==================================================================
-
-Every entry is clipped to the space's finite bounds (positions and distances to
-+-``POSITION_BOUND_M`` = 10 km, the floor to the plan's levels).
-
-**Reward**: :class:`~pingnav.mdp.reward.RouteReward` on the *true* pose at the end of the
-step (one reward per 0.5 s decision, as the planner's rollouts are scored), with the
-environment keeping the next waypoint's index. With ``resync_waypoints`` (default) a
-waypoint the walker has left behind (the true progress along the route more than the
-waypoint radius past it) is given up, so one missed waypoint does not block the others.
-
-**Episode end**: ``terminated`` when the walker's true position comes within
-``WalkConfig.arrive_radius_m`` (3 m) of the goal on the goal's floor (checked every walker
-step; the step ends there); ``truncated`` at ``max_time_s`` (600 s).
-
-**Seeding**: :meth:`NavigationEnv.reset` draws one integer from ``self.np_random``
-(Gymnasium's seeding) and spawns from ``np.random.SeedSequence`` of it the generators of
-the route choice, the profile, the walker, the sensors and the localizer, in that order;
-the same seed and the same actions give the same observations and rewards.
-
-``info`` holds the true pose, the estimate, the instruction started (or None), whether
-the asked one was dropped, the reward and its parts, the next waypoint, the arrival flag
-and the route progress (true and estimated). :meth:`NavigationEnv.walker_log` gives the
-walk so far as a :class:`~pingnav.simulation.WalkLog` (true and estimated poses every
-0.1 s, the instruction events) for drawing.
+:class:`NavigationEnv` runs the engine's guided walk (:class:`pingnav.engine.walk.GuidedWalk`)
+with an agent in the policy's place: one :meth:`NavigationEnv.step` is one 0.5 s decision
+(an index into :data:`~pingnav.mdp.vocabulary.PLANNER_VOCABULARY`), observed as the app
+sees the walk (:data:`OBS_FIELDS`). ``docs/envs.md`` specifies the actions, the
+observation, the reward, the episode's end and the seeding.
 """
 
 from __future__ import annotations
@@ -121,7 +56,7 @@ OBS_FIELDS: tuple[str, ...] = (
     "since_instruction_s",
     *(f"obstacle_{i}" for i in range(N_OBSTACLE_BINS)),
 )
-"""Names of the observation's entries, in order (see the module docstring)."""
+"""Names of the observation's entries, in order (``docs/envs.md`` says what each is)."""
 OBS_SIZE = len(OBS_FIELDS)
 
 _FEATURES = FeatureSpec(surroundings="obstacles")
@@ -154,7 +89,7 @@ def _bounds(levels: tuple[int, ...], max_time_s: float) -> tuple[np.ndarray, np.
 
 
 class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
-    """Guide a simulated walker along a route (see the module docstring).
+    """Guide a simulated walker along a route (``docs/envs.md`` specifies it).
 
     ``plan``: the building (default: the embedded one). ``route``: a route name (of
     ``routes``) or a planned :class:`Route` to always use; else each reset draws one of
@@ -372,6 +307,9 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
     def step(
         self, action: np.int64 | int | np.integer[Any]
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Speak ``action`` (an index into the planner's vocabulary; dropped while speech
+        plays) and advance the walk by one decision period. Returns the observation, the
+        reward, ``terminated`` (arrived), ``truncated`` (out of time) and ``info``."""
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         assert self.walker is not None and self.sensors is not None
@@ -417,7 +355,7 @@ class NavigationEnv(gymnasium.Env[np.ndarray, np.int64]):
 
     def _realize(self, ins: Instruction) -> Instruction:
         """The instruction as spoken: forward with the distance left to the leg's end,
-        the floor change with the route's next floor (module docstring)."""
+        the floor change with the route's next floor (``docs/envs.md``)."""
         tp = self._tp
         fill = self.fill_forward_distance and tp.on_route_floor
         return realize(
