@@ -323,14 +323,15 @@ class Body:
         return self.freest_heading(exclude_back=False, exclude_ahead_rad=exclude_ahead_rad)
 
     def freest_heading(self, *, exclude_back: bool, exclude_ahead_rad: float = 0.0) -> float:
-        """The heading [rad] with the longest passable ray (16 directions; ties: the
-        smallest turn), leaving out the back half-quarter or the headings within
+        """The heading [rad] with the longest passable ray (``cfg.freest_dirs`` directions;
+        ties: the smallest turn), leaving out the back half-quarter or the headings within
         ``exclude_ahead_rad`` of the current one if asked."""
         cfg = self.cfg
         g = self.grid
+        n = cfg.freest_dirs
         best_h, best_d, best_turn = self.h, -1.0, math.inf
-        for k in range(16):
-            dh = _wrap(k * _TWO_PI / 16.0)
+        for k in range(n):
+            dh = _wrap(k * _TWO_PI / n)
             if exclude_back and abs(dh) > 0.75 * math.pi:
                 continue
             if abs(dh) < exclude_ahead_rad:

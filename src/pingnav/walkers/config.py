@@ -32,7 +32,10 @@ class WalkerConfig:
 
     # ------------------------------------------------------------------ reactions
     min_reaction_s: float = 0.4
-    """No reaction to an instruction comes sooner than this after its onset [s]."""
+    """No reaction to an instruction comes sooner than this after its onset [s], ..."""
+    max_reaction_sd: float = 3.0
+    """... and the decision to turn comes at most this many of the user's SDs after its
+    mean reaction time."""
     pause_cv: float = 0.5
     """Within-user SD of the pause before a turn over its mean (log-normal: a hesitation of
     about the user's usual length, not a heavy-tailed wait), ..."""
@@ -124,7 +127,9 @@ class WalkerConfig:
     """... even to a ray that may come this much closer to a wall than where it stands
     [m]."""
     freest_ray_m: float = 12.0
-    """Looking for its freest heading, it probes this far [m]."""
+    """Looking for its freest heading (leaving a connector), it probes this far [m] ..."""
+    freest_dirs: int = 16
+    """... in this many directions."""
     wall_ahead_side_rad: float = 0.61
     """A wall is across its path when its probes ahead and this far to both sides [rad]
     (about 35 deg) are blocked ..."""

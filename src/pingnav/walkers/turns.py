@@ -143,9 +143,8 @@ class Turns:
         self.announce = None
         p = self.profile
         reaction = self.draws.lognormal(p.reaction_mean_s, p.reaction_sd_s)
-        reaction = min(
-            max(b.cfg.min_reaction_s, reaction), p.reaction_mean_s + 3.0 * p.reaction_sd_s
-        )
+        latest = p.reaction_mean_s + b.cfg.max_reaction_sd * p.reaction_sd_s
+        reaction = min(max(b.cfg.min_reaction_s, reaction), latest)
         self.new_turn(sign, amount, t, t + reaction, self_initiated=False)
 
     def new_turn(

@@ -255,6 +255,8 @@ class Walker:
         self._lift.follow_request(t0)
         rot = self._turns.advance(t0, t1, b.mode)
         self._listening_pause(t0)
+        # the mode and turn this step's motion is planned in (re-aligning, boarding or a
+        # body contact may change b.mode or start a turn before the step ends)
         mode = b.mode
         turning = self._turns.turning
         target, rot = self._target_speed(mode, dt_s, t0, t1, rot)
