@@ -281,11 +281,8 @@ class GuidedWalk:
             (self.localizer, localizer),
         )
         for part, s in parts:
-            if hasattr(part, "rng"):
+            if hasattr(part, "rng"):  # the walker's setter also drops its buffered draws
                 part.rng = np.random.default_rng(s)
-        w: Any = self.walker
-        if hasattr(w, "_z"):  # the walker's buffered normal draws come from the old stream
-            w._z, w._zi = [], 0
 
 
 def _static(v: object) -> bool:
@@ -301,7 +298,6 @@ _STATIC_TYPES = frozenset(
         "_Grid",
         "FloorRaster",
         "_Connectors",
-        "_ConnectorNode",
         "PathLossModel",
         "SensorConfig",
         "LocalizerConfig",
