@@ -58,7 +58,7 @@ def test_a_saved_model_and_scheme_load_in_a_fresh_interpreter(tmp_path: Path) ->
     lines = _python(LOAD, str(tmp_path)).splitlines()
     assert lines == [
         "linear pingnav.dynamics.baselines:Linear linear",
-        "ft pingnav.personalization.schemes:FineTune finetune",
+        "ft pingnav.personalization.nets:FineTune finetune",
         "imported before loading: []",
     ]
 

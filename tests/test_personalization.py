@@ -218,7 +218,7 @@ def test_every_scheme_keeps_the_contract_and_its_adapted_state_across_save_load(
 ) -> None:
     sc = pretrained[name]
     assert sc.name == name and sc.space == "reparam" and sc.n_updates == 0
-    check_model(sc, tmp_dir=tmp_path)  # save/load needs the schemes registered: imported
+    check_model(sc, tmp_dir=tmp_path)  # save and load through the model registry
     x = make_inputs(sc, 3, 6, np.random.default_rng(4))
     fresh = make_scheme(name, NONE, SMALL)
     # pretraining changed what every scheme predicts (scratch: only its units)

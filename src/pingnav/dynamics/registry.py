@@ -25,11 +25,11 @@ KINDS: dict[str, str] = {
     "linear": "pingnav.dynamics.baselines:Linear",
     "lstm_reparam": "pingnav.dynamics.lstm:LSTMReparam",
     "lstm_velocity": "pingnav.dynamics.lstm:LSTMVelocity",
-    "scratch": "pingnav.personalization.schemes:Scratch",
-    "finetune": "pingnav.personalization.schemes:FineTune",
-    "finetune_mh": "pingnav.personalization.schemes:FineTuneMH",
-    "experts": "pingnav.personalization.schemes:Experts",
-    "experts_ns": "pingnav.personalization.schemes:ExpertsNS",
+    "scratch": "pingnav.personalization.nets:Scratch",
+    "finetune": "pingnav.personalization.nets:FineTune",
+    "finetune_mh": "pingnav.personalization.nets:FineTuneMH",
+    "experts": "pingnav.personalization.experts:Experts",
+    "experts_ns": "pingnav.personalization.experts:ExpertsNS",
 }
 """Saved model kind -> ``"module:ClassName"`` of the class that loads it."""
 
