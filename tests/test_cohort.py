@@ -57,3 +57,25 @@ def test_cli_cohort_generate(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert m["n_users"] == 1 and m["n_walks"] == 5
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == m
     assert load_dataset(tmp_path / "c").n_samples == m["n_samples"]
+
+
+def test_an_exploring_cohort_is_recorded_under_the_exploring_guide() -> None:
+    """The counterfactual cohort (issue 14): the same users and walk seeds, the words
+    re-timed, dropped and added by the exploring guide; deterministic for its seed."""
+    from pingnav.engine.cohort import CohortConfig, generate_cohort
+    from pingnav.planning.exploring import ExploreConfig
+
+    base = CohortConfig(n_users=1, guide_dog_users=0, routes=("route1",))
+    explored = CohortConfig(
+        n_users=1, guide_dog_users=0, routes=("route1",), explore=ExploreConfig()
+    )
+    ds_rules, _ = generate_cohort(base)
+    ds_a, _ = generate_cohort(explored)
+    ds_b, _ = generate_cohort(explored)
+    assert ds_rules.provenance["policy"] == "navcog"
+    assert ds_a.provenance["policy"] == "exploring"
+    assert ds_a.users == ds_rules.users  # the same simulated user
+    w_rules, w_a, w_b = ds_rules.walks[0], ds_a.walks[0], ds_b.walks[0]
+    said = [(t, ins.type) for t, _, ins in w_a.instruction_list()]
+    assert said == [(t, ins.type) for t, _, ins in w_b.instruction_list()]
+    assert said != [(t, ins.type) for t, _, ins in w_rules.instruction_list()]

@@ -23,6 +23,7 @@ from pingnav.building.route import plan_route
 from pingnav.data.schema import Dataset, UserInfo, Walk, instructions_frame, resample, samples_frame
 from pingnav.engine.walk import GuidedWalk, WalkConfig, WalkLog
 from pingnav.mdp.state import Pose
+from pingnav.planning.exploring import ExploreConfig, ExploringPolicy
 from pingnav.planning.navcog import NavCogPolicy
 from pingnav.sensing.particle_filter import Localizer
 from pingnav.sensing.phone import PhoneSensors, SensorConfig
@@ -50,6 +51,10 @@ class CohortConfig:
     """Stored sample period [s] (the paper's 0.5 s)."""
     walk: WalkConfig = field(default_factory=lambda: WalkConfig(max_time_s=600.0))
     """How each guided walk is simulated."""
+    explore: ExploreConfig | None = None
+    """None: the walks are guided by NavCog's rules (the paper's cohort); else by the
+    exploring guide (:class:`~pingnav.planning.exploring.ExploringPolicy`) with these
+    bounds, for counterfactual data (each walk's guide draws from its own stream)."""
 
 
 def generate_cohort(
@@ -79,14 +84,17 @@ def generate_cohort(
         for _rep in range(cfg.repeats):
             for name in cfg.routes:
                 route = routes[name]
-                sw, ss, sl = s_walks[k].spawn(3)
+                sw, ss, sl, sg = s_walks[k].spawn(4)  # the first three as spawn(3) gives
                 k += 1
                 x, y, floor, heading = route.pose_at(0.0)
                 start = Pose(x, y, heading, floor)
                 walker = Walker(plan, profile, start, np.random.default_rng(sw), rasters=rasters)
                 sensors = PhoneSensors(plan, sensor_cfg, np.random.default_rng(ss))
                 loc = Localizer(plan, sensor_cfg, np.random.default_rng(sl), start=start)
-                log = GuidedWalk(plan, route, walker, sensors, loc, NavCogPolicy(), cfg.walk).run()
+                guide: Any = NavCogPolicy()
+                if cfg.explore is not None:
+                    guide = ExploringPolicy(cfg.explore, np.random.default_rng(sg))
+                log = GuidedWalk(plan, route, walker, sensors, loc, guide, cfg.walk).run()
                 wid = f"{uid}-w{k}-{name}"
                 walks.append(walk_from_log(log, wid, uid, name))
                 errors.append(float(log.metrics["localization_error_mean_m"]))
@@ -104,12 +112,15 @@ def generate_cohort(
         provenance={
             "format": "simulated-cohort",
             "seed": cfg.seed,
-            "policy": "navcog",
+            "policy": "navcog" if cfg.explore is None else "exploring",
             "routes": {n: list(ROUTES[n]) for n in dict.fromkeys(cfg.routes)},
             "walk_order": list(cfg.routes),
         },
         assumptions=[
-            "simulated users (pingnav.walkers) guided by NavCog's rules, localizer in the loop",
+            "simulated users (pingnav.walkers) guided by NavCog's rules, localizer in the loop"
+            if cfg.explore is None
+            else "simulated users guided by NavCog's rules with words re-timed, dropped and "
+            "added at random (pingnav.planning.exploring), localizer in the loop",
             "true poses are the simulator's; estimated poses the particle filter's",
         ],
     )
