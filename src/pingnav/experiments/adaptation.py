@@ -53,6 +53,8 @@ from pingnav.dynamics.lstm import LSTMModel
 from pingnav.dynamics.spec import SurroundingsEncoder
 from pingnav.dynamics.transitions import Segment, TransitionSet, slice_segment
 from pingnav.errors import PingnavError
+from pingnav.experiments.contract import Progress
+from pingnav.experiments.datasets import DataSource
 from pingnav.experiments.runner import FoldRunner, LocalRunner
 from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 from pingnav.personalization.schemes import (
@@ -393,6 +395,41 @@ def run_adaptation(
     m = _metrics(results, cfg, ts, splits, dataset_info or {})
     m["seconds"] = round(time.perf_counter() - t0, 2)
     write_outputs(m, cfg, Path(out_dir))
+    return m
+
+
+@dataclass(frozen=True)
+class AdaptationExperiment:
+    """The adaptation experiment as one experiment: its data and its settings."""
+
+    data: DataSource = field(default_factory=lambda: DataSource(groups=("WC",)))
+    """The dataset (``cohort``, ``weallwalk``: its long-cane users, or a dataset folder)."""
+    adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
+    """The experiment's settings (schemes, horizons, test users, training)."""
+
+
+def run(
+    config: AdaptationExperiment,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Load ``config.data``, run :func:`run_adaptation` on it into ``out_dir`` and write
+    ``config.json`` (the settings, as :func:`run_adaptation` writes them, and ``data``);
+    returns the metrics. ``progress(part, done,
+    total)``: ``experts`` (pretraining), then ``folds``."""
+    from pingnav.dynamics.spec import FeatureSpec
+    from pingnav.dynamics.transitions import build_transitions
+
+    ds, plan, info = config.data.load()
+    spec = FeatureSpec(surroundings="obstacles" if plan is not None else "none")
+    ts = build_transitions(ds, spec, plan)
+    m = run_adaptation(
+        ts, plan, config.adaptation, out_dir, runner=runner, progress=progress, dataset_info=info
+    )
+    settings = plain(config.adaptation, nan_as_none=True)
+    write_json_atomic(Path(out_dir) / "config.json", {**settings, "data": plain(config.data)})
     return m
 
 

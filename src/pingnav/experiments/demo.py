@@ -45,10 +45,11 @@ import numpy as np
 
 from pingnav.data.cohort import CohortConfig
 from pingnav.errors import PingnavError
+from pingnav.experiments.contract import Progress
+from pingnav.experiments.runner import FoldRunner
 from pingnav.fsio import plain, write_json_atomic, write_with
 from pingnav.planning.mpc import MPCConfig
 
-Progress = Callable[[str, int, int], None]
 UNITS = ("in_mean", "in_std", "out_mean", "out_std")
 """The experts scheme's standardization arrays, in the order of ``models["units"]``."""
 
@@ -203,6 +204,19 @@ def run_demo(
     write_outputs(m, logs, cfg, out_dir)
     write_run_info(out_dir, seeds={"user": cfg.user_seed, "cohort": cfg.cohort.seed}, config=cfg)
     return m
+
+
+def run(
+    config: DemoConfig,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Progress | None = None,
+    fresh: bool = False,
+) -> dict[str, Any]:
+    """The experiment contract's ``run``: :func:`run_demo` (``runner`` is not used: the
+    two walks run in this process; ``fresh``: ignore the cache)."""
+    return run_demo(config, out_dir, fresh=fresh, progress=progress)
 
 
 def adaptation_curve(

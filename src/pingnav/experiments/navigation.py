@@ -535,6 +535,8 @@ def run_navigation(
     runner: FoldRunner | None = None,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, Any]:
+    """Train the models, walk every trial under every policy and write the outputs into
+    ``out_dir``; returns the metrics (see the module docstring)."""
     t0 = time.perf_counter()
     walk_routes(cfg)  # a bad map or route fails here, before any work
     runner = runner or LocalRunner(cfg.workers)
@@ -558,6 +560,19 @@ def run_navigation(
     m["seconds_trials"] = round(time.perf_counter() - t0 - t_models, 2)
     write_outputs(m, results, cfg, Path(out_dir))
     return m
+
+
+def run(
+    config: NavigationConfig,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict[str, Any]:
+    """The experiment contract's ``run``: :func:`run_navigation` (the config holds
+    everything, the cohort's seed and size included). ``progress(part, done, total)``:
+    the models' training parts, then ``trials``."""
+    return run_navigation(config, out_dir, runner=runner, progress=progress)
 
 
 METRICS = ("reward", "on_path_fraction", "large_deviations", "n_instructions", "arrived")

@@ -48,6 +48,8 @@ from pingnav.dynamics.evaluate import WindowErrors, Windows, make_windows, windo
 from pingnav.dynamics.spec import FeatureSpec, ModelError, SurroundingsEncoder
 from pingnav.dynamics.transitions import TransitionSet
 from pingnav.errors import PingnavError
+from pingnav.experiments.contract import Progress
+from pingnav.experiments.datasets import DataSource
 from pingnav.experiments.runner import FoldRunner, LocalRunner
 from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 
@@ -278,6 +280,39 @@ def run_prediction(
     metrics["seconds"] = round(time.perf_counter() - t0, 2)
     write_outputs(metrics, cfg, Path(out_dir))
     return metrics
+
+
+@dataclass(frozen=True)
+class PredictionExperiment:
+    """The prediction benchmark as one experiment: its data and its settings."""
+
+    data: DataSource = field(default_factory=DataSource)
+    """The dataset (``cohort``, ``weallwalk``, ``ethucy`` or a dataset folder)."""
+    prediction: PredictionConfig = field(default_factory=PredictionConfig)
+    """The benchmark's settings (models, protocol, horizons, training)."""
+
+
+def run(
+    config: PredictionExperiment,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Load ``config.data``, run :func:`run_prediction` on it into ``out_dir`` and write
+    ``config.json`` (the settings, as :func:`run_prediction` writes them, and ``data``);
+    returns the metrics. ``progress("", done, total)``: the folds."""
+    from pingnav.dynamics.transitions import build_transitions
+
+    ds, plan, info = config.data.load()
+    ts = build_transitions(ds, spec_for(config.prediction, plan is not None), plan)
+    tick = None if progress is None else (lambda d, n: progress("", d, n))
+    m = run_prediction(
+        ts, plan, config.prediction, out_dir, runner=runner, progress=tick, dataset_info=info
+    )
+    settings = plain(config.prediction, nan_as_none=True)
+    write_json_atomic(Path(out_dir) / "config.json", {**settings, "data": plain(config.data)})
+    return m
 
 
 def _metrics(

@@ -21,6 +21,8 @@ from pingnav.building.default import ROUTES, default_building
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route, plan_route
 from pingnav.errors import PingnavError, check_field
+from pingnav.experiments.contract import Progress
+from pingnav.experiments.runner import FoldRunner
 from pingnav.fsio import plain, write_json_atomic, write_with
 from pingnav.simulation import WalkConfig, WalkLog, run_guided_walk
 
@@ -160,6 +162,18 @@ def run_simulate(cfg: SimulateConfig, out: Path) -> dict[str, Any]:
     write_json_atomic(out / "metrics.json", metrics)
     write_json_atomic(out / "config.json", {**plain(cfg), **extra})
     return metrics
+
+
+def run(
+    config: SimulateConfig,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """The experiment contract's ``run``: :func:`run_simulate` (one walk: ``runner`` and
+    ``progress`` are not used)."""
+    return run_simulate(config, Path(out_dir))
 
 
 def _plot(plan: FloorPlan, log: WalkLog, path: Path, *, title: str) -> None:

@@ -50,6 +50,8 @@ from pathlib import Path
 from typing import Any
 
 from pingnav.errors import PingnavError
+from pingnav.experiments.contract import Progress
+from pingnav.experiments.datasets import DataSource
 from pingnav.experiments.runner import FoldRunner, LocalRunner
 from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 
@@ -366,6 +368,47 @@ def run_sweep(
     write_text_atomic(out / "report.md", _report(m))
     write_with(out / "sweep.png", lambda p: _plot(m, p))
     return m
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """A sweep as one experiment: the kind, its base config, the grid and the data."""
+
+    kind: str
+    """The experiment swept (:data:`KINDS`: ``prediction``, ``navigation``)."""
+    base: Any
+    """The experiment's config every point starts from (``PredictionConfig``,
+    ``NavigationConfig``)."""
+    grid: tuple[str, ...]
+    """The grid as given: ``NAME=V1,V2,...`` items (:func:`parse_grid`)."""
+    data: DataSource | None = None
+    """The dataset of a ``prediction`` sweep (None for ``navigation``)."""
+
+
+def run(
+    config: SweepConfig,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Resolve the grid, load the data (prediction) and :func:`run_sweep` into
+    ``out_dir``; returns its metrics. ``runner`` runs one job per point;
+    ``progress("", done, total)``: the points."""
+    typed = resolve_grid(config.kind, config.base, parse_grid(config.grid))
+    data = None
+    if config.kind == "prediction":
+        if config.data is None:
+            raise SweepError("a prediction sweep needs its data")
+        from pingnav.dynamics.transitions import build_transitions
+        from pingnav.experiments.prediction import spec_for
+
+        ds, plan, info = config.data.load()
+        data = (build_transitions(ds, spec_for(config.base, plan is not None), plan), plan, info)
+    tick = None if progress is None else (lambda d, n: progress("", d, n))
+    return run_sweep(
+        config.kind, config.base, typed, out_dir, data=data, runner=runner, progress=tick
+    )
 
 
 def _read_point(path: Path) -> dict[str, Any] | None:
