@@ -52,6 +52,7 @@ from pingnav.experiments.contract import Progress
 from pingnav.experiments.datasets import DataSource
 from pingnav.experiments.runner import FoldRunner, LocalRunner
 from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
+from pingnav.report.text import fmt, markdown_table
 
 PROTOCOLS = ("loo", "standard")
 PAPER_EPE20_M = {"lstm_velocity": 10.5, "lstm_reparam": 9.1}
@@ -456,27 +457,31 @@ def write_outputs(metrics: dict[str, Any], cfg: PredictionConfig, out: Path) -> 
     write_json_atomic(out / "metrics.json", plain(metrics, nan_as_none=True))
 
 
-def _fmt(v: Any, nd: int = 2) -> str:
-    return "-" if v is None else f"{v:.{nd}f}"
-
-
 def _table(m: dict[str, Any]) -> str:
     keys = list(next(iter(m["results"].values())).keys())
     lines = []
     for subset in ("all", "turns"):
         lines.append(f"**{subset} windows** (ADE / EPE m, heading error deg)\n")
-        lines.append("| model | " + " | ".join(f"{k} s" for k in keys) + " |")
-        lines.append("|---|" + "---|" * len(keys))
-        for model, per in m["results"].items():
-            cells = [
-                f"{_fmt(per[k][subset]['ade_m'])} / {_fmt(per[k][subset]['epe_m'])}, "
-                f"{_fmt(per[k][subset]['heading_err_deg'], 1)} deg "
-                f"(n={per[k][subset]['n_windows']})"
-                for k in keys
+        rows = [
+            [
+                model,
+                *(
+                    f"{fmt(per[k][subset]['ade_m'])} / {fmt(per[k][subset]['epe_m'])}, "
+                    f"{fmt(per[k][subset]['heading_err_deg'], 1)} deg "
+                    f"(n={per[k][subset]['n_windows']})"
+                    for k in keys
+                ),
             ]
-            lines.append(f"| {model} | " + " | ".join(cells) + " |")
+            for model, per in m["results"].items()
+        ]
+        lines += markdown_table(["model", *(f"{k} s" for k in keys)], rows)
         lines.append("")
     return "\n".join(lines)
+
+
+def _pair(v: Any) -> str:
+    """A table cell: an ``(ADE, FDE)`` pair as ``a.aa / f.ff``, anything else as text."""
+    return f"{v[0]:.2f} / {v[1]:.2f}" if isinstance(v, (list, tuple)) else str(v)
 
 
 def _report(m: dict[str, Any], table: str) -> str:
@@ -510,21 +515,21 @@ def _report(m: dict[str, Any], table: str) -> str:
     if "published" in m:
         p = m["published"]
         parts += ["", "## ETH/UCY against the published figures (ADE / FDE m)", ""]
-        parts.append("| scene | measured CV | published CV | gap |")
-        parts.append("|---|---|---|---|")
-        for scene, r in p["measured_constant_velocity"].items():
-            pub = r["published"]
-            gap = r["gap"]
-            parts.append(
-                f"| {scene} | {r['ade_m']:.3f} / {r['fde_m']:.3f} | "
-                f"{'-' if pub is None else f'{pub[0]:.2f} / {pub[1]:.2f}'} | "
-                f"{'-' if gap is None else f'{gap[0]:+.3f} / {gap[1]:+.3f}'} |"
-            )
-        parts += ["", "| model (mean over scenes) | ADE / FDE m |", "|---|---|"]
-        for model, (a, e) in p.get("scene_means", {}).items():
-            parts.append(f"| pingnav {model} | {a:.2f} / {e:.2f} |")
-        for name, (a, e) in p["others_mean"].items():
-            parts.append(f"| {name} (published) | {a:.2f} / {e:.2f} |")
+        scenes = [
+            [
+                scene,
+                f"{r['ade_m']:.3f} / {r['fde_m']:.3f}",
+                "-"
+                if r["published"] is None
+                else f"{r['published'][0]:.2f} / {r['published'][1]:.2f}",
+                "-" if r["gap"] is None else f"{r['gap'][0]:+.3f} / {r['gap'][1]:+.3f}",
+            ]
+            for scene, r in p["measured_constant_velocity"].items()
+        ]
+        parts += markdown_table(["scene", "measured CV", "published CV", "gap"], scenes)
+        means = [[f"pingnav {k}", ade_fde] for k, ade_fde in p.get("scene_means", {}).items()]
+        means += [[f"{k} (published)", ade_fde] for k, ade_fde in p["others_mean"].items()]
+        parts += ["", *markdown_table(["model (mean over scenes)", "ADE / FDE m"], means, _pair)]
     parts += ["", f"Took {m.get('seconds', 0)} s.", ""]
     return "\n".join(parts)
 

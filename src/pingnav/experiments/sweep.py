@@ -54,6 +54,7 @@ from pingnav.experiments.contract import Progress
 from pingnav.experiments.datasets import DataSource
 from pingnav.experiments.runner import FoldRunner, LocalRunner
 from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
+from pingnav.report.text import markdown_table
 
 
 class SweepError(PingnavError):
@@ -455,14 +456,13 @@ def _report(m: Mapping[str, Any]) -> str:
         f"Figure: `{m['figure']}` ({m['better']} is better); best point: `{m['best']}`. "
         f"{m['ran']} points ran, {m['reused']} were read back from an earlier run.",
         "",
-        "| " + " | ".join([*names, *figs]) + " |",
-        "|" + "---|" * (len(names) + len(figs)),
     ]
-    for r in rows:
-        cells = [format_cell(r["settings"][n]) for n in names]
-        cells += [format_cell(r["figures"][f]) for f in figs]
-        mark = " **best**" if r["key"] == m["best"] else ""
-        lines.append("| " + " | ".join(cells) + f" |{mark}")
+    cells = [[*(r["settings"][n] for n in names), *(r["figures"][f] for f in figs)] for r in rows]
+    table = markdown_table([*names, *figs], cells, format_cell)
+    for i, r in enumerate(rows):  # the best point's line: marked after the table's last bar
+        if r["key"] == m["best"]:
+            table[2 + i] += " **best**"
+    lines += table
     return "\n".join(lines) + "\n"
 
 
