@@ -108,7 +108,9 @@ def test_every_stage_and_the_report_exist(quick: QuickRun) -> None:
         assert (quick.out / f).stat().st_size > 0, f
     cfg = _load(quick.out / "config.json")
     assert cfg["reproduce"]["quick"] is True and set(cfg["stages"]) == set(STAGES)
-    assert cfg["stages"]["adaptation_cohort"]["experiment"]["horizons_s"] == [5.0, 10.0, 20.0]
+    adaptation = cfg["stages"]["adaptation_cohort"]
+    assert adaptation["experiment"] == "adaptation"
+    assert adaptation["config"]["adaptation"]["horizons_s"] == [5.0, 10.0, 20.0]
     # the stages' progress reached the caller, stage by stage
     if quick.metrics["stages"]["prediction_cohort"]["status"] == "ran":
         seen = {s for s, _, _ in quick.progress}
