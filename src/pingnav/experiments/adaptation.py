@@ -69,6 +69,7 @@ from pingnav.personalization.schemes import (
     train_expert,
     train_experts,
 )
+from pingnav.report.text import fmt, markdown_table
 
 TABLE_MINUTES = (0.0, 0.5, 1.0, 2.0, 3.0)
 STUDY_ROUTES = {"adapt": ("route1", "route2"), "test": ("route3",)}
@@ -658,10 +659,6 @@ def _plotter(
     return draw
 
 
-def _fmt(v: Any, nd: int = 2) -> str:
-    return "-" if v is None else f"{v:.{nd}f}"
-
-
 def _report(m: dict[str, Any]) -> str:
     d = m["dataset"]
     keys = list(m["curves"][next(iter(m["curves"]))])
@@ -675,23 +672,20 @@ def _report(m: dict[str, Any]) -> str:
     for k in keys:
         for subset in ("all", "turns"):
             cols = list(next(iter(m["table"].values()))[k][subset])
+            rows = []
+            for s, per in m["table"].items():
+                red = m["reduction"][s][k][subset]
+                change = "-" if red is None else f"{100 * red:+.1f}%"
+                rows.append([s, *(fmt(per[k][subset][c]) for c in cols), change])
             lines += [
                 f"**EPE at {k} s, {subset} events [m], by minutes of adaptation data**",
                 "",
-                "| scheme | " + " | ".join(cols) + " | change |",
-                "|---|" + "---|" * (len(cols) + 1),
+                *markdown_table(["scheme", *cols, "change"], rows),
+                "",
             ]
-            for s, per in m["table"].items():
-                red = m["reduction"][s][k][subset]
-                lines.append(
-                    f"| {s} | "
-                    + " | ".join(_fmt(per[k][subset][c]) for c in cols)
-                    + f" | {'-' if red is None else f'{100 * red:+.1f}%'} |"
-                )
-            lines.append("")
     lines += ["**Time to come within 5% of the final 20 s EPE [min]**", ""]
     for s, v in m["time_to_converge_min"].items():
-        lines.append(f"- {s}: {_fmt(v)}")
+        lines.append(f"- {s}: {fmt(v)}")
     if "tests" in m:
         lines += [
             "",
@@ -704,7 +698,7 @@ def _report(m: dict[str, Any]) -> str:
             lines.append(
                 f"- vs {b}: "
                 + "; ".join(
-                    f"{r['minutes']:g} min {_fmt(r['mean_diff_m'])} m p={_fmt(r['p'], 4)}"
+                    f"{r['minutes']:g} min {fmt(r['mean_diff_m'])} m p={fmt(r['p'], 4)}"
                     for r in pts
                 )
             )
@@ -712,7 +706,7 @@ def _report(m: dict[str, Any]) -> str:
     lines += [
         "",
         "Median update time [ms]: "
-        + ", ".join(f"{s} {_fmt(v, 0)}" for s, v in m["update_ms"].items()),
+        + ", ".join(f"{s} {fmt(v, 0)}" for s, v in m["update_ms"].items()),
     ]
     n_ev = sum(len(v) for v in m["events"].values())
     lines += [f"Rejected updates: {n_ev}.", "", f"Took {m.get('seconds', 0)} s.", ""]
@@ -725,7 +719,7 @@ def _per_user_lines(m: dict[str, Any]) -> list[str]:
     k = m.get("tests_horizon_s") or list(m["curves"][next(iter(m["curves"]))])[-1]
     cols = [c for c in next(iter(m["table"].values()))[k]["all"] if c != "3"]
     lines = ["", f"**Per user: EPE at {k} s, all events [m]**", ""]
-    lines += ["| user | scheme | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
+    rows = []
     for u, per in m["per_user"].items():
         for s, hs in per.items():
             pts = hs[k]["all"]
@@ -736,7 +730,8 @@ def _per_user_lines(m: dict[str, Any]) -> list[str]:
                     continue
                 i = [j for j, p in enumerate(pts) if p["minutes"] <= float(c) + 1e-9]
                 vals.append(pts[i[-1]]["epe_m"] if i else None)
-            lines.append(f"| {u} | {s} | " + " | ".join(_fmt(v) for v in vals) + " |")
+            rows.append([u, s, *(fmt(v) for v in vals)])
+    lines += markdown_table(["user", "scheme", *cols], rows)
     if "tests_users" in m:
         lines += [
             "",
@@ -751,13 +746,13 @@ def _per_user_lines(m: dict[str, Any]) -> list[str]:
                 lines.append(
                     f"- {subset}, vs {b}: "
                     + "; ".join(
-                        f"{r['minutes']:g} min {_fmt(r['mean_diff_m'])} "
+                        f"{r['minutes']:g} min {fmt(r['mean_diff_m'])} "
                         + (
-                            f"[{_fmt(r['ci95_m'][0])}, {_fmt(r['ci95_m'][1])}]"
+                            f"[{fmt(r['ci95_m'][0])}, {fmt(r['ci95_m'][1])}]"
                             if r.get("ci95_m")
                             else "[-]"
                         )
-                        + f" (p={_fmt(r['p'], 3)})"
+                        + f" (p={fmt(r['p'], 3)})"
                         for r in pts
                     )
                 )

@@ -62,6 +62,7 @@ from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 from pingnav.planning.mpc import MPCConfig
 from pingnav.planning.navcog import NavCogConfig
 from pingnav.planning.oracle import OracleConfig, timing_configs
+from pingnav.report.text import fmt, markdown_table
 
 POLICIES = ("navcog", "mpc_agnostic", "ping")
 """The evaluation's policies by default."""
@@ -659,20 +660,30 @@ def write_outputs(
 
 def _report(m: dict[str, Any]) -> str:
     lines = ["# Navigation evaluation", ""]
-    lines += [
-        "| policy | reward | on path | large deviations | arrival rate | arrival time [s] "
-        "| instructions | decision [ms] |",
-        "|---|---|---|---|---|---|---|---|",
+    header = [
+        "policy",
+        "reward",
+        "on path",
+        "large deviations",
+        "arrival rate",
+        "arrival time [s]",
+        "instructions",
+        "decision [ms]",
     ]
-    for p, r in m["policies"].items():
-        at = r["arrival_time_s_mean"]
-        dm = r["decision_ms_median"]
-        lines.append(
-            f"| {p} | {r['reward_mean']:.1f} | {r['on_path_fraction']:.3f} | "
-            f"{r['large_deviations_mean']:.2f} | {r['arrival_rate']:.2f} | "
-            f"{'-' if at is None else f'{at:.0f}'} | {r['n_instructions_mean']:.1f} | "
-            f"{'-' if dm is None else f'{dm:.0f}'} |"
-        )
+    rows = [
+        [
+            p,
+            fmt(r["reward_mean"], 1),
+            fmt(r["on_path_fraction"], 3),
+            fmt(r["large_deviations_mean"]),
+            fmt(r["arrival_rate"]),
+            fmt(r["arrival_time_s_mean"], 0),
+            fmt(r["n_instructions_mean"], 1),
+            fmt(r["decision_ms_median"], 0),
+        ]
+        for p, r in m["policies"].items()
+    ]
+    lines += markdown_table(header, rows)
     lines += ["", "Paired differences (95% CI, Wilcoxon p):", ""]
     for name, comp in m["comparisons"].items():
         parts = []
@@ -698,12 +709,14 @@ def _report(m: dict[str, Any]) -> str:
             "",
             "Large deviations by context (:mod:`pingnav.experiments.attribution`):",
             "",
-            "| policy | " + " | ".join(CONTEXTS) + " | all |",
-            "|---|" + "---|" * (len(CONTEXTS) + 1),
+            *markdown_table(
+                ["policy", *CONTEXTS, "all"],
+                [
+                    [p, *(counts[c] for c in CONTEXTS), sum(counts.values())]
+                    for p, counts in m["by_context"].items()
+                ],
+            ),
         ]
-        for p, counts in m["by_context"].items():
-            cells = " | ".join(str(counts[c]) for c in CONTEXTS)
-            lines.append(f"| {p} | {cells} | {sum(counts.values())} |")
     lines += ["", f"Took {m.get('seconds', 0)} s.", ""]
     return "\n".join(lines)
 
