@@ -218,7 +218,7 @@ def test_every_scheme_keeps_the_contract_and_its_adapted_state_across_save_load(
 ) -> None:
     sc = pretrained[name]
     assert sc.name == name and sc.space == "reparam" and sc.n_updates == 0
-    check_model(sc, tmp_dir=tmp_path)  # save/load needs the schemes registered: imported
+    check_model(sc, tmp_dir=tmp_path)  # save and load through the model registry
     x = make_inputs(sc, 3, 6, np.random.default_rng(4))
     fresh = make_scheme(name, NONE, SMALL)
     # pretraining changed what every scheme predicts (scratch: only its units)
@@ -568,7 +568,7 @@ def test_the_stacked_step_is_the_members_step_after_every_change(
 
     def stacked_vs_members() -> np.ndarray:
         """The stacked step's predictions, checked against the members' step."""
-        assert sc._stacked() is not None  # the fast path is the one taken
+        assert sc.stacked_weights() is not None  # the fast path is the one taken
         keep = [s.copy() for s in warm]
         ys, st = run(True)
         ref, ref_st = run(False)
@@ -603,7 +603,7 @@ def test_the_stacked_step_is_the_members_step_after_every_change(
     # members of other sizes: one after the other, as before
     small = type(own[0])(NONE, "reparam", replace(own[0].config, hidden=20))
     sc.set_experts([*own[:2], small], ["A", "B", "small"])
-    assert sc._stacked() is None
+    assert sc.stacked_weights() is None
     y, st = sc.step(seq[:, 0], sc.initial_state(6))
     assert y.shape == (6, 3) and st[4].shape == (6, 1, 20)
 

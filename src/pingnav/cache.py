@@ -17,13 +17,11 @@ import functools
 import hashlib
 import json
 import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pingnav.fsio import plain, write_json_atomic
+from pingnav.fsio import atomic_dir, plain, write_json_atomic
 
 
 def cache_root() -> Path:
@@ -72,20 +70,12 @@ def cached_dir(
     final = base / key
     if not fresh and (final / "key.json").is_file():
         return final, True
-    base.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=base))
-    try:
+    with atomic_dir(final) as tmp:
         build(tmp)
         write_json_atomic(
             tmp / "key.json",
             {"kind": kind, "code": code_version(), "config": plain(config, nan_as_none=True)},
         )
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return final, False
 
 
@@ -96,10 +86,10 @@ def cached_cohort(
     root: Path | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Any:
-    """The simulated cohort of ``config`` (a :class:`~pingnav.data.cohort.CohortConfig`),
+    """The simulated cohort of ``config`` (a :class:`~pingnav.engine.cohort.CohortConfig`),
     generated once and then loaded from the cache. Returns ``(dataset, folder, reused)``."""
-    from pingnav.data.cohort import generate_cohort
     from pingnav.data.schema import load_dataset, save_dataset
+    from pingnav.engine.cohort import generate_cohort
 
     def build(folder: Path) -> None:
         ds, metrics = generate_cohort(config, progress=progress)

@@ -623,7 +623,7 @@ def experiment_cohort(out: Path, seed: int, n_users: int) -> None:
     localization_error_mean_m, ...; the cache folder) and OUT/config.json. `pingnav
     cohort generate` writes the dataset itself into a folder.
     """
-    from pingnav.data.cohort import CohortConfig
+    from pingnav.engine.cohort import CohortConfig
     from pingnav.experiments import cohort
 
     cfg = CohortConfig(seed=seed, n_users=n_users, guide_dog_users=1 if n_users >= 2 else 0)

@@ -2,7 +2,7 @@
 
 ``metrics.json``: ``cohort`` (the generator's summary: ``n_users``, ``n_samples``,
 ``duration_s``, ``localization_error_mean_m``, ..., and ``hours``), ``config`` (the
-:class:`~pingnav.data.cohort.CohortConfig`), ``source`` and ``cache_folder`` (where the
+:class:`~pingnav.engine.cohort.CohortConfig`), ``source`` and ``cache_folder`` (where the
 dataset is, under ``$PINGNAV_CACHE``). ``config.json``: the cohort's config.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pingnav.data.cohort import CohortConfig
+from pingnav.engine.cohort import CohortConfig
 from pingnav.experiments.contract import Progress
 from pingnav.experiments.datasets import DataSource
 from pingnav.experiments.runner import FoldRunner

@@ -25,16 +25,16 @@ import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import HTMLResponse, JSONResponse
 from pydantic import BaseModel, Field
-from sqlalchemy import select
+from sqlalchemy import insert, select, update
 
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route
 from pingnav.errors import PingnavError
 from pingnav.service import db
 from pingnav.service.auth import bearer, new_token, token_hash
-from pingnav.service.batcher import Batcher
+from pingnav.service.batcher import Batcher, Gatherer
 from pingnav.service.config import ServiceConfig, ServiceError, default_db_url
-from pingnav.service.guide import Guide
+from pingnav.service.guide import Guide, event_record, run_alone
 from pingnav.service.protocol import AppEvent, BadMessage, parse
 
 POLICIES = ("ping", "navcog")
@@ -79,6 +79,8 @@ class Live:
     counted_s: float = 0.0
     """Walking time already counted into the profile [s]."""
     connected: bool = False
+    unsaved: list[dict[str, Any]] = field(default_factory=list)
+    """Log records not yet committed (see :meth:`Service.commit`)."""
     bucket: float = 0.0
     bucket_t: float = field(default_factory=time.monotonic)
 
@@ -94,7 +96,15 @@ class Service:
         self.live: dict[str, Live] = {}
         self.models: dict[str, Any] | None = None
         self.batcher = Batcher(config.batch_window_ms / 1000.0)
+        self.committer: Gatherer[Commit] = Gatherer(self.write)
+        """The sessions' commits due at the same time, written in one transaction: a
+        disk's sync is paid once per transaction, not once per session (50 sessions at
+        2 Hz are 100 commits a second)."""
         self.decision_ms: list[float] = []
+        """The decision of every estimate (the policy's computation) [ms]."""
+        self.service_ms: list[float] = []
+        """Every estimate from its frame's receipt to its answer's send [ms]: the decision,
+        its commit and the event loop's waits."""
 
     # -------------------------------------------------------------- start
     def load(self, say: Any = print) -> None:
@@ -160,7 +170,10 @@ class Service:
         return PINGAgent(scheme, AgentConfig(mode="ping", mpc=self.models["mpc"]), rng)
 
     def open_live(self, row: db.SessionRow) -> Live:
-        """The session ``row`` in memory (rebuilt from the database after a restart)."""
+        """The session ``row`` in memory. After a restart it is rebuilt from the database:
+        the policy from the user's profile, then the session's log replayed
+        (:meth:`~pingnav.service.guide.Guide.replay`: the instructions given, the route
+        progress, the speech channel, the walking time)."""
         if row.id in self.live:
             return self.live[row.id]
         plan = self.plan_of(row.map_id, row.user_id)
@@ -173,6 +186,14 @@ class Service:
             dt_s=self.config.dt_s,
             estimate_period_s=self.config.estimate_period_s,
         )
+        if row.status == "walking":  # resumed after a restart: replay what was logged
+            with self.factory() as s:
+                log = s.scalars(
+                    select(db.EventRow.payload_json)
+                    .where(db.EventRow.session_id == row.id, db.EventRow.kind != "instruction")
+                    .order_by(db.EventRow.id)
+                ).all()
+            guide.replay([json.loads(p) for p in log])
         live = Live(
             row.id,
             row.user_id,
@@ -203,54 +224,117 @@ class Service:
         g = live.guide
         return g.n_estimates * g.ticks_per_estimate * g.dt_s
 
-    def commit(self, live: Live, frame: dict[str, Any], *, ended: bool = False) -> None:
-        """Record a decision: its instructions, the session's progress and, when the
-        agent's model was updated, the profile; all in one transaction."""
+    def commit_due(self, live: Live, frame: dict[str, Any], *, ended: bool = False) -> bool:
+        """Whether :meth:`commit` has anything to write now: instructions, a model update,
+        the end, or ``log_every`` records of the log."""
+        return bool(
+            ended
+            or frame.get("instructions")
+            or len(live.unsaved) >= self.config.log_every
+            or (live.agent is not None and len(live.agent.updates) > live.saved_updates)
+        )
+
+    async def commit(self, live: Live, frame: dict[str, Any], *, ended: bool = False) -> None:
+        """Record a decision: its instructions, the session's log since the last commit
+        (estimates with what the policy said, app events: what a resume replays), its
+        progress and, when the agent's model was updated, the profile; all in one
+        transaction, shared with the commits of the other sessions that are due at the
+        same time (``Service.committer``)."""
+        if not self.commit_due(live, frame, ended=ended):
+            return
         agent = live.agent
         new_updates = [] if agent is None else agent.updates[live.saved_updates :]
-        walked = self.walked_s(live)
-        if not frame.get("instructions") and not new_updates and not ended:
-            return
-        with self.factory.begin() as s:
-            for ins in frame.get("instructions", []):
-                s.add(
-                    db.EventRow(
-                        session_id=live.row_id,
-                        t_s=ins["at_s"],
-                        kind="instruction",
-                        payload_json=json.dumps(ins),
-                    )
-                )
-            row = s.get(db.SessionRow, live.row_id)
-            assert row is not None
-            row.last_t_s = max(row.last_t_s, float(frame.get("t_s", 0.0)))
-            row.status = "ended" if ended else "walking"
-            if new_updates or ended:
-                prof = s.get(db.Profile, live.user_id)
-                if prof is None:
-                    prof = db.Profile(
-                        user_id=live.user_id, walks=0, walk_s=0.0, updates=0, rejected=0
-                    )
-                    prof.history_json = "[]"
-                    s.add(prof)
-                prof.walk_s = (prof.walk_s or 0.0) + max(0.0, walked - live.counted_s)
-                row.walked_s = walked
-                if new_updates:
-                    buf = io.BytesIO()
-                    np.savez(buf, **live.agent.model.arrays())
-                    prof.model_npz = buf.getvalue()
-                    prof.updates = (prof.updates or 0) + sum(u["accepted"] for u in new_updates)
-                    prof.rejected = (prof.rejected or 0) + sum(
-                        not u["accepted"] for u in new_updates
-                    )
-                    hist = json.loads(prof.history_json or "[]")
-                    hist.extend(_update_record(u) for u in new_updates)
-                    prof.history_json = json.dumps(hist)
-                if ended:
-                    prof.walks = (prof.walks or 0) + 1
-                prof.updated_s = time.time()
-        live.counted_s = walked if (new_updates or ended) else live.counted_s
+        model_npz = None
+        if new_updates:  # read here: the agent is not deciding now, nothing changes it
+            buf = io.BytesIO()
+            np.savez(buf, **agent.model.arrays())
+            model_npz = buf.getvalue()
+        job = Commit(
+            live.row_id,
+            live.user_id,
+            live.unsaved,
+            list(frame.get("instructions", [])),
+            float(frame.get("t_s", 0.0)),
+            ended,
+            new_updates,
+            self.walked_s(live),
+            live.counted_s,
+            model_npz,
+        )
+        live.unsaved = []
+        await self.committer.submit(job)
+        if new_updates or ended:
+            live.counted_s = job.walked_s
         live.saved_updates += len(new_updates)
+
+    def write(self, jobs: list[Commit]) -> list[tuple[bool, Any]]:
+        """Write ``jobs`` in one transaction (in a worker thread): the log and the
+        instructions of all as one bulk insert, the progress of the sessions (estimate
+        times, not decreasing) as one bulk update; a model update or an end also writes
+        the user's profile."""
+        events = [
+            {"session_id": j.session_id, "t_s": t, "kind": kind, "payload_json": json.dumps(p)}
+            for j in jobs
+            for t, kind, p in [
+                *((r["t_s"], r["kind"], r) for r in j.log),
+                *((i["at_s"], "instruction", i) for i in j.instructions),
+            ]
+        ]
+        plain = [j for j in jobs if not (j.new_updates or j.ended)]
+        with self.factory.begin() as s:
+            if events:
+                s.execute(insert(db.EventRow), events)
+            if plain:
+                s.execute(
+                    update(db.SessionRow),
+                    [{"id": j.session_id, "last_t_s": j.t_s, "status": "walking"} for j in plain],
+                )
+            for job in jobs:
+                if job.new_updates or job.ended:
+                    _write_profile(s, job)
+                    s.flush()  # the next job of the same user sees this one's profile
+        return [(True, None)] * len(jobs)
+
+
+@dataclass
+class Commit:
+    """What one session's commit writes (read on the event loop, written in a thread)."""
+
+    session_id: str
+    user_id: str
+    log: list[dict[str, Any]]
+    instructions: list[dict[str, Any]]
+    t_s: float
+    ended: bool
+    new_updates: list[dict[str, Any]]
+    walked_s: float
+    counted_s: float
+    model_npz: bytes | None
+
+
+def _write_profile(s: Any, job: Commit) -> None:
+    """The session's progress and the user's profile after a model update or the end."""
+    row = s.get(db.SessionRow, job.session_id)
+    assert row is not None
+    row.last_t_s = max(row.last_t_s, job.t_s)
+    row.status = "ended" if job.ended else "walking"
+    prof = s.get(db.Profile, job.user_id)
+    if prof is None:
+        prof = db.Profile(user_id=job.user_id, walks=0, walk_s=0.0, updates=0, rejected=0)
+        prof.history_json = "[]"
+        s.add(prof)
+    prof.walk_s = (prof.walk_s or 0.0) + max(0.0, job.walked_s - job.counted_s)
+    row.walked_s = job.walked_s
+    if job.new_updates:
+        prof.model_npz = job.model_npz
+        prof.updates = (prof.updates or 0) + sum(u["accepted"] for u in job.new_updates)
+        prof.rejected = (prof.rejected or 0) + sum(not u["accepted"] for u in job.new_updates)
+        hist = json.loads(prof.history_json or "[]")
+        hist.extend(_update_record(u) for u in job.new_updates)
+        prof.history_json = json.dumps(hist)
+    if job.ended:
+        prof.walks = (prof.walks or 0) + 1
+    prof.updated_s = time.time()
 
 
 def _update_record(u: dict[str, Any]) -> dict[str, Any]:
@@ -342,9 +426,11 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
     async def lifespan(app: FastAPI) -> Any:
         await asyncio.to_thread(svc.load, say)
         svc.batcher.start()
+        svc.committer.start()
         say("pingnav service ready")
         yield
         await svc.batcher.stop()
+        await svc.committer.stop()
 
     app = FastAPI(
         title="pingnav guidance service",
@@ -363,12 +449,20 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
 
     @app.get("/v1/health")
     async def health() -> dict[str, Any]:
-        """200 once the service is ready (maps and experts loaded)."""
+        """200 once the service is ready (maps and experts loaded); ``batches``: the PING
+        decisions served together so far (rounds, the largest batch, decisions served);
+        ``commits``: the sessions' commits and the transactions they were written in."""
         return {
             "status": "ok",
             "ping": svc.models is not None,
             "sessions": len(svc.live),
             "maps": sorted(svc.plans),
+            "commits": {"transactions": svc.committer.rounds, "commits": svc.committer.served},
+            "batches": {
+                "rounds": svc.batcher.rounds,
+                "largest": svc.batcher.largest,
+                "served": svc.batcher.served,
+            },
         }
 
     @app.post("/v1/users", status_code=201)
@@ -489,7 +583,9 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
         row = session_row(sid, me)
         with svc.factory() as s:
             evs = s.scalars(
-                select(db.EventRow).where(db.EventRow.session_id == sid).order_by(db.EventRow.id)
+                select(db.EventRow)
+                .where(db.EventRow.session_id == sid, db.EventRow.kind == "instruction")
+                .order_by(db.EventRow.id)
             ).all()
         return {
             "id": sid,
@@ -529,9 +625,11 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
             }
         )
         floors = set(live.guide.plan.floors)
+        first = True
         try:
             while True:
                 msg = await ws.receive()
+                t_recv = time.perf_counter()
                 if msg["type"] == "websocket.disconnect":
                     break
                 text = msg.get("text")
@@ -555,44 +653,45 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                             await ws.close()
                             return
                         continue
+                    again = live.guide.repeat_of(m) if first else None
+                    first = False
+                    if again is not None:  # re-sent after a reconnect: the same answer
+                        await ws.send_text(json.dumps(again))
+                        continue
                     live.guide.check(m)
                 except BadMessage as e:
                     await ws.send_json(e.frame())
                     continue
                 t0 = time.perf_counter()
                 gen = live.guide.steps(m)
-                if live.agent is None:
-                    from pingnav.planning.batch import drive
-
-                    frame = drive(gen)
-                else:
-                    frame = await svc.batcher.submit(gen)
+                frame = run_alone(gen) if live.agent is None else await svc.batcher.submit(gen)
                 ms = (time.perf_counter() - t0) * 1000.0
                 svc.decision_ms.append(ms)
                 frame["decision_ms"] = round(ms, 3)
-                if frame["instructions"] or (
-                    live.agent is not None and len(live.agent.updates) > live.saved_updates
-                ):
-                    await asyncio.to_thread(svc.commit, live, frame)
-                await ws.send_json(frame)
+                live.unsaved.append(live.guide.record)
+                # committed before the answer is sent (the database's wait off the event
+                # loop): a resume after a crash then knows everything the app was told
+                if svc.commit_due(live, frame):
+                    t1 = time.perf_counter()
+                    await svc.commit(live, frame)
+                    frame["commit_ms"] = round((time.perf_counter() - t1) * 1000.0, 3)
+                service_ms = (time.perf_counter() - t_recv) * 1000.0
+                svc.service_ms.append(service_ms)
+                frame["service_ms"] = round(service_ms, 3)
+                await ws.send_text(json.dumps(frame))
         except WebSocketDisconnect:
             pass
         finally:
             live.connected = False
 
     async def handle_event(live: Live, ev: AppEvent) -> bool:
-        g = live.guide
-        if ev.event == "speech_done":
-            g.speech_done(ev.t_s)
-        elif ev.event == "paused":
-            g.paused = True
-        elif ev.event == "resumed":
-            g.paused = False
-        elif ev.event == "ended":
-            await asyncio.to_thread(svc.commit, live, {"t_s": ev.t_s}, ended=True)
-            svc.live.pop(live.row_id, None)
-            return True
-        return False
+        if ev.event != "ended":
+            live.guide.event(ev.event, ev.t_s)
+            live.unsaved.append(event_record(ev.event, ev.t_s))
+            return False
+        await svc.commit(live, {"t_s": ev.t_s}, ended=True)
+        svc.live.pop(live.row_id, None)
+        return True
 
     # -------------------------------------------------------------- live view
     @app.get("/live", response_class=HTMLResponse, include_in_schema=False)
@@ -636,6 +735,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                 {"at_s": i["at_s"], "text": i["text"], "type": i["type"]} for i in g.given
             ],
             "done_at_s": g.done_at_s,
+            "predicted": g.predicted,
         }
         if since == 0:
             out["plan"] = plan_outline(g.plan)
