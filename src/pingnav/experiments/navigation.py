@@ -62,6 +62,7 @@ from pingnav.fsio import plain, write_json_atomic, write_text_atomic, write_with
 from pingnav.planning.mpc import MPCConfig
 from pingnav.planning.navcog import NavCogConfig
 from pingnav.planning.oracle import OracleConfig, timing_configs
+from pingnav.report.text import fmt, markdown_table
 
 POLICIES = ("navcog", "mpc_agnostic", "ping")
 """The evaluation's policies by default."""
@@ -535,6 +536,8 @@ def run_navigation(
     runner: FoldRunner | None = None,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, Any]:
+    """Train the models, walk every trial under every policy and write the outputs into
+    ``out_dir``; returns the metrics (see the module docstring)."""
     t0 = time.perf_counter()
     walk_routes(cfg)  # a bad map or route fails here, before any work
     runner = runner or LocalRunner(cfg.workers)
@@ -558,6 +561,19 @@ def run_navigation(
     m["seconds_trials"] = round(time.perf_counter() - t0 - t_models, 2)
     write_outputs(m, results, cfg, Path(out_dir))
     return m
+
+
+def run(
+    config: NavigationConfig,
+    out_dir: Path,
+    *,
+    runner: FoldRunner | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict[str, Any]:
+    """The experiment contract's ``run``: :func:`run_navigation` (the config holds
+    everything, the cohort's seed and size included). ``progress(part, done, total)``:
+    the models' training parts, then ``trials``."""
+    return run_navigation(config, out_dir, runner=runner, progress=progress)
 
 
 METRICS = ("reward", "on_path_fraction", "large_deviations", "n_instructions", "arrived")
@@ -644,20 +660,30 @@ def write_outputs(
 
 def _report(m: dict[str, Any]) -> str:
     lines = ["# Navigation evaluation", ""]
-    lines += [
-        "| policy | reward | on path | large deviations | arrival rate | arrival time [s] "
-        "| instructions | decision [ms] |",
-        "|---|---|---|---|---|---|---|---|",
+    header = [
+        "policy",
+        "reward",
+        "on path",
+        "large deviations",
+        "arrival rate",
+        "arrival time [s]",
+        "instructions",
+        "decision [ms]",
     ]
-    for p, r in m["policies"].items():
-        at = r["arrival_time_s_mean"]
-        dm = r["decision_ms_median"]
-        lines.append(
-            f"| {p} | {r['reward_mean']:.1f} | {r['on_path_fraction']:.3f} | "
-            f"{r['large_deviations_mean']:.2f} | {r['arrival_rate']:.2f} | "
-            f"{'-' if at is None else f'{at:.0f}'} | {r['n_instructions_mean']:.1f} | "
-            f"{'-' if dm is None else f'{dm:.0f}'} |"
-        )
+    rows = [
+        [
+            p,
+            fmt(r["reward_mean"], 1),
+            fmt(r["on_path_fraction"], 3),
+            fmt(r["large_deviations_mean"]),
+            fmt(r["arrival_rate"]),
+            fmt(r["arrival_time_s_mean"], 0),
+            fmt(r["n_instructions_mean"], 1),
+            fmt(r["decision_ms_median"], 0),
+        ]
+        for p, r in m["policies"].items()
+    ]
+    lines += markdown_table(header, rows)
     lines += ["", "Paired differences (95% CI, Wilcoxon p):", ""]
     for name, comp in m["comparisons"].items():
         parts = []
@@ -683,12 +709,14 @@ def _report(m: dict[str, Any]) -> str:
             "",
             "Large deviations by context (:mod:`pingnav.experiments.attribution`):",
             "",
-            "| policy | " + " | ".join(CONTEXTS) + " | all |",
-            "|---|" + "---|" * (len(CONTEXTS) + 1),
+            *markdown_table(
+                ["policy", *CONTEXTS, "all"],
+                [
+                    [p, *(counts[c] for c in CONTEXTS), sum(counts.values())]
+                    for p, counts in m["by_context"].items()
+                ],
+            ),
         ]
-        for p, counts in m["by_context"].items():
-            cells = " | ".join(str(counts[c]) for c in CONTEXTS)
-            lines.append(f"| {p} | {cells} | {sum(counts.values())} |")
     lines += ["", f"Took {m.get('seconds', 0)} s.", ""]
     return "\n".join(lines)
 
