@@ -88,3 +88,15 @@ def test_blind_model_near_0_true_simulator_high(tmp_path: Path) -> None:
     assert m["models"]["oracle"]["spearman"] > 0.4
     for name in ("metrics.json", "config.json", "report.md", "counterfactual.png"):
         assert (tmp_path / name).is_file()
+
+
+def test_cli_refuses_the_evaluation_seed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pingnav.cli import main
+
+    out = tmp_path / "cf"
+    assert main(["benchmark", "counterfactual", "--out", str(out), "--seed", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "seed 0 is the navigation evaluation's" in err and "Traceback" not in err
+    assert not out.exists()

@@ -376,6 +376,96 @@ def benchmark_prediction(
     click.echo(f"outputs in {shown(out)}")
 
 
+@benchmark.command("counterfactual")
+@writes_folder()
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Folder for metrics.json, report.md, counterfactual.png, config.json.",
+)
+@click.option(
+    "--walkers", type=count(10_000), default=24, show_default=True, help="Held-out walkers."
+)
+@click.option(
+    "--seed",
+    type=SEED,
+    default=1000,
+    show_default=True,
+    help="Root seed of the walkers and edits (a validation seed; 0, the evaluation's, is refused).",
+)
+@click.option(
+    "--events", type=count(100), default=3, show_default=True, help="Words edited per walk."
+)
+@click.option(
+    "--models",
+    default="constant_velocity,agnostic,experts,oracle",
+    show_default=True,
+    help="Comma-separated models to score.",
+)
+@click.option(
+    "--updates",
+    type=count(1_000_000),
+    default=1500,
+    show_default=True,
+    help="SGD updates of each learned model.",
+)
+@click.option(
+    "--users",
+    type=count(1000),
+    default=9,
+    show_default=True,
+    help="Cohort users the models learn from.",
+)
+@click.option(
+    "--workers", type=WORKERS, default=2, show_default=True, help="Walkers checked in parallel."
+)
+@click.option("--quick", is_flag=True, help="2 walkers, 1 word each, 3 users, 100 updates (tests).")
+@runner_options
+def benchmark_counterfactual(
+    out: Path,
+    walkers: int,
+    seed: int,
+    events: int,
+    models: str,
+    updates: int,
+    users: int,
+    workers: int,
+    quick: bool,
+    runner_kind: str,
+    ray_address: str | None,
+) -> None:
+    """The counterfactual prediction check: does a model know what another instruction
+    does? Words of held-out NavCog walks are said up to 3 s earlier or later, dropped or
+    replaced; the true change of return (copies of the walk with the same noise) against
+    each model's predicted change, as Spearman's rank correlation with a 95% interval.
+    The walker's own simulator under fresh noise (oracle) is the bound. metrics.json
+    holds models[name] (spearman, ci95, n) and pairs (every edit). See docs/planning.md.
+    """
+    from pingnav.experiments import counterfactual
+    from pingnav.experiments.counterfactual import CounterfactualConfig
+    from pingnav.experiments.navigation import NavigationConfig
+    from pingnav.experiments.runner import make_runner
+
+    if quick:
+        walkers, events, users, updates = 2, 1, 3, 100
+    names = tuple(m.strip() for m in models.split(",") if m.strip())
+    nav = NavigationConfig(
+        policies=("mpc_agnostic", "ping"), cohort_users=users, model_updates=updates
+    )
+    cfg = CounterfactualConfig(
+        walkers=walkers, seed=seed, events_per_walk=events, models=names,
+        navigation=nav, workers=workers,
+    )  # fmt: skip
+    with (
+        make_runner(runner_kind, workers=workers, address=ray_address) as runner,
+        _count_bar("walker") as tick,
+    ):
+        counterfactual.run(cfg, out, runner=runner, progress=lambda _part, d, n: tick(d, n))
+    click.echo((out / "report.md").read_text(encoding="utf-8"))
+    click.echo(f"outputs in {shown(out)}")
+
+
 # ---------------------------------------------------------------------------- experiment
 @cli.group()
 def experiment() -> None:
@@ -638,6 +728,7 @@ ALIASES: dict[str, tuple[str, ...]] = {
     "simulate": ("simulate",),
     "formative": ("analyze",),
     "prediction": ("benchmark", "prediction"),
+    "counterfactual": ("benchmark", "counterfactual"),
     "calibration": ("walkers", "calibrate"),
     "sweep": ("sweep",),
 }

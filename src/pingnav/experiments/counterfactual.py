@@ -474,10 +474,10 @@ def run(
     from pingnav.experiments.navigation import train_models
     from pingnav.fsio import plain, write_json_atomic, write_text_atomic
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     if config.seed == 0:
         raise CounterfactualError("seed 0 is the navigation evaluation's: use 1000 and up")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     runner = runner or LocalRunner(config.workers)
     needs = {"agnostic": "mpc_agnostic", "experts": "ping"}
     pol = tuple(needs[m] for m in config.models if m in needs)

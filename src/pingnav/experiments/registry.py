@@ -62,6 +62,8 @@ EXPERIMENTS: dict[str, Experiment] = {
            "Online adaptation to a new user, leave one user out, per scheme."),
         _E("navigation", "pingnav.experiments.navigation", "NavigationConfig",
            "Navigation: NavCog's rules against MPC and PING on the same walkers."),
+        _E("counterfactual", "pingnav.experiments.counterfactual", "CounterfactualConfig",
+           "Counterfactual prediction: whether a model knows what another instruction does."),
         _E("demo", "pingnav.experiments.demo", "DemoConfig",
            "PING against NavCog's rules on one new simulated user, with a report."),
         _E("simulate", "pingnav.experiments.simulate", "SimulateConfig",
