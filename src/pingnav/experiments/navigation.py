@@ -400,36 +400,35 @@ def _compact_log(log: Any) -> dict[str, Any]:
 # ---------------------------------------------------------------------------- models
 @dataclass
 class TrainJob:
-    """One model to train for the evaluation: the person-agnostic LSTM (``users`` empty)
-    or the expert of ``users``."""
+    """One model to train for the evaluation: the person-agnostic LSTM (``member`` None)
+    or a member of the weighted experts (:func:`~pingnav.personalization.schemes.
+    expert_plan`: an expert of some earlier users, or the person-agnostic member)."""
 
     name: str
-    users: list[str]
     ts: Any
     config: Any
     seed: int
     model_updates: int
+    member: Any = None
 
 
 def train_job(job: TrainJob) -> Any:
     """The trained model of ``job`` (a fold of :func:`train_models`)."""
     from pingnav.dynamics.base import make_model
-    from pingnav.personalization.schemes import AGNOSTIC, train_agnostic, train_expert
+    from pingnav.personalization.schemes import train_member
 
-    if job.name == AGNOSTIC:  # the experts' person-agnostic member, on all earlier users
-        return train_agnostic(job.ts, job.config)
-    if not job.users:
-        m = make_model(
-            "lstm_reparam",
-            job.ts.spec,
-            layers=2,
-            hidden=100,
-            n_updates=job.model_updates,
-            seed=job.seed,
-        )
-        m.fit(job.ts)
-        return m
-    return train_expert(job.ts.of_users(job.users), job.config, job.seed)
+    if job.member is not None:  # as train_experts trains it
+        return train_member(job.ts, job.config, job.member)
+    m = make_model(
+        "lstm_reparam",
+        job.ts.spec,
+        layers=2,
+        hidden=100,
+        n_updates=job.model_updates,
+        seed=job.seed,
+    )
+    m.fit(job.ts)
+    return m
 
 
 def train_models(
@@ -446,7 +445,7 @@ def train_models(
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
     from pingnav.engine.cohort import CohortConfig
-    from pingnav.personalization.schemes import SchemeConfig, cluster_users, make_scheme
+    from pingnav.personalization.schemes import SchemeConfig, expert_plan, make_scheme
 
     out: dict[str, Any] = {}
     needs = set(cfg.policies) & MODEL_POLICIES
@@ -468,16 +467,9 @@ def train_models(
     sc_cfg = replace(SchemeConfig(), expert_updates=cfg.model_updates, seed=cfg.seed)
     jobs: list[TrainJob] = []
     if "mpc_agnostic" in needs:
-        jobs.append(TrainJob("agnostic", [], ts, sc_cfg, cfg.seed, cfg.model_updates))
-    groups: list[list[str]] = []
-    if "ping" in needs:  # as personalization.schemes.train_experts clusters and seeds them
-        groups = cluster_users(ts, sc_cfg.max_experts, seed=sc_cfg.seed)
-        if sc_cfg.agnostic_member:  # the person-agnostic member, on all earlier users
-            groups.append(sorted(ts.users))
-        jobs += [
-            TrainJob(_member_name(g, groups, sc_cfg), g, ts, sc_cfg, seed, cfg.model_updates)
-            for g, seed in zip(groups, _member_seeds(groups, sc_cfg), strict=True)
-        ]
+        jobs.append(TrainJob("agnostic", ts, sc_cfg, cfg.seed, cfg.model_updates))
+    members = expert_plan(ts, sc_cfg) if "ping" in needs else []
+    jobs += [TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m) for m in members]
     if progress:
         progress("models")
     runner = runner or LocalRunner(cfg.workers)
@@ -488,26 +480,11 @@ def train_models(
     if "ping" in needs:
         units = make_scheme("experts", spec, sc_cfg)
         units.set_units(ts)
-        names = [_member_name(g, groups, sc_cfg) for g in groups]
+        names = [m.name for m in members]
         out["experts"] = [by[n] for n in names]
         out["expert_names"] = names
         out["units"] = (units.in_mean, units.in_std, units.out_mean, units.out_std)
     return out
-
-
-def _member_name(group: list[str], groups: list[list[str]], config: Any) -> str:
-    from pingnav.personalization.schemes import AGNOSTIC
-
-    last = config.agnostic_member and group is groups[-1]
-    return AGNOSTIC if last else "+".join(group)
-
-
-def _member_seeds(groups: list[list[str]], config: Any) -> list[int]:
-    """The seeds :func:`~pingnav.personalization.schemes.train_experts` gives them."""
-    n = len(groups) - int(config.agnostic_member)
-    return [config.seed + 1 + i for i in range(n)] + (
-        [config.seed] if config.agnostic_member else []
-    )
 
 
 def expert_models(
