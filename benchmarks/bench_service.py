@@ -91,7 +91,7 @@ def main() -> None:
         log = Path(tmp) / "server.log"
         with log.open("wb") as fh:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "pingnav.cli", "serve", "--host", "127.0.0.1",
+                [sys.executable, "-m", "pingnav", "serve", "--host", "127.0.0.1",
                  "--port", str(port), "--experts", experts,
                  "--expert-updates", str(args.expert_updates)],
                 env=env, stdout=fh, stderr=fh,

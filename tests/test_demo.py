@@ -86,6 +86,7 @@ def test_demo_config_refuses_an_unknown_route() -> None:
         DemoConfig(route="route9")
 
 
+@pytest.mark.serial
 def test_ctrl_c_leaves_nothing_half_written(tmp_path: Path) -> None:
     """SIGINT (Ctrl-C) part-way: one line, exit code 130, no report, no cache entry."""
     import os

@@ -70,7 +70,7 @@ class Server:
 def _spawn(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
     fh = log.open("ab")
     return subprocess.Popen(
-        [sys.executable, "-m", "pingnav.cli", "serve", *args], env=env, stdout=fh, stderr=fh
+        [sys.executable, "-m", "pingnav", "serve", *args], env=env, stdout=fh, stderr=fh
     )
 
 
@@ -156,7 +156,7 @@ def test_client_replay_cli_prints_simulate_metrics(navcog_server: Server) -> Non
         [
             sys.executable,
             "-m",
-            "pingnav.cli",
+            "pingnav",
             "client",
             "replay",
             "--url",

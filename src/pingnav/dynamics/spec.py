@@ -130,9 +130,11 @@ class SurroundingsEncoder:
             return hit[1]
         enc = cls(plan, spec)
 
+        table = _SHARED  # the callback may run at shutdown, when module globals are gone
+
         def drop(ref: weakref.ref[FloorPlan]) -> None:
-            if _SHARED.get(key, (None,))[0] is ref:
-                del _SHARED[key]
+            if table.get(key, (None,))[0] is ref:
+                del table[key]
 
         _SHARED[key] = (weakref.ref(plan, drop), enc)
         return enc
