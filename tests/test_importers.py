@@ -135,3 +135,14 @@ def test_weallwalk_cli_import(shared_data: Path, tmp_path: Path) -> None:
     assert code == 0
     ds = load_dataset(tmp_path / "ww")
     assert set(ds.users) == {"ID2_WC", "ID11_NA"}
+
+
+def test_csv_person_ids_are_kept_exactly(tmp_path) -> None:
+    """A NUL at the end of an id (found by the importer fuzz test): numpy's string
+    comparison drops trailing NULs, which left a person with no rows."""
+    from pingnav.data.importers import import_csv
+
+    p = tmp_path / "w.csv"
+    p.write_text("t,person,x,y\n0,a\x00,0,0\n1,a\x00,1,0\n2,b,2,0\n3,b,3,0\n")
+    ds = import_csv(p)
+    assert sorted(len(w.samples) for w in ds.walks) == [2, 2]

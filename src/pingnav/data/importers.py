@@ -402,12 +402,13 @@ def import_csv(
     t = num["t"] * TIME_SCALE[time_units]
     x = num["x"] * UNIT_SCALE[units]
     y = num["y"] * UNIT_SCALE[units]
-    person = raw["person"].astype(str).to_numpy()
+    # ids by code, as first seen: comparing numpy strings would drop trailing NULs
+    codes, ids = pd.factorize(raw["person"].astype(str), sort=False)
     walks: list[Walk] = []
     users: dict[str, UserInfo] = {}
     assumptions = [f"positions in {units} scaled to metres, times in {time_units} to seconds"]
-    for pid in dict.fromkeys(person.tolist()):
-        idx = np.nonzero(person == pid)[0]
+    for k, pid in enumerate(ids.tolist()):
+        idx = np.nonzero(codes == k)[0]
         order = idx[np.argsort(t[idx], kind="stable")]
         tt = t[order]
         dup = np.nonzero(np.diff(tt) == 0)[0]
