@@ -46,6 +46,12 @@ from pingnav.errors import PingnavError
 from pingnav.experiments.contract import Progress
 from pingnav.experiments.navigation import NavigationConfig
 from pingnav.experiments.runner import FoldRunner, LocalRunner
+from pingnav.mdp.vocabulary import (
+    FLOOR_CHANGE_INDEX,
+    PLANNER_VOCABULARY,
+    SILENCE_INDEX,
+    nearest_index,
+)
 
 __all__ = [
     "MODELS",
@@ -149,8 +155,6 @@ class _Edited:
             self.say_at = edit.t_word_s + edit.shift_s
 
     def filter(self, t_s: float, out: list[Any]) -> list[Any]:
-        from pingnav.mdp.vocabulary import PLANNER_VOCABULARY, nearest_index
-
         e = self.edit
         if e is None:
             return out
@@ -197,8 +201,6 @@ def _continue(
 ) -> tuple[float, np.ndarray]:
     """Walk a copy ``n_steps`` decision steps (0.5 s) on: its discounted return on the true
     poses and the vocabulary index heard in each step."""
-    from pingnav.mdp.vocabulary import nearest_index
-
     every = max(1, round(0.5 / walk.config.dt_s))
     ret, heard = 0.0, np.zeros(n_steps, dtype=np.int64)
     arrived = False
@@ -245,13 +247,6 @@ def _choose_edits(
     """The edits of a walk's words: ``events_per_walk`` words spread over the walk (after
     its first 33 s, when MPC would plan; not silence or the floor change), each shifted,
     dropped and replaced as the config says."""
-    from pingnav.mdp.vocabulary import (
-        FLOOR_CHANGE_INDEX,
-        PLANNER_VOCABULARY,
-        SILENCE_INDEX,
-        nearest_index,
-    )
-
     cands = [
         (t, w)
         for t, w in words
@@ -276,7 +271,7 @@ def _choose_edits(
 
 def _check_walker(task: _Task) -> list[dict[str, Any]]:
     """Every edit of one walker: true and predicted changes of return."""
-    from pingnav.dynamics.rollout import History, rollout_from, warm_start
+    from pingnav.dynamics.rollout import History, warm_start
     from pingnav.experiments.navigation import new_walk, trial_route
     from pingnav.mdp.reward import RouteReward
     from pingnav.planning.mpc import MPCConfig
@@ -292,9 +287,9 @@ def _check_walker(task: _Task) -> list[dict[str, Any]]:
     n_steps = max(1, round(cfg.horizon_s / dt))
     vocab = _vocab_matrix()
     predictors = _predictors(cfg, task.models, plan)
-    est = recorded.log().est
-    t_log = recorded.log().t_s
-    true_log = recorded.log().true
+    log = recorded.log()
+    est, t_log, true_log = log.est, log.t_s, log.true
+    heard_log = [(ev.onset_s, ev.instruction) for ev in recorded.events]
     out: list[dict[str, Any]] = []
     by_t0: dict[float, list[tuple[Edit, Any]]] = {}
     for e, w in edits:
@@ -308,8 +303,20 @@ def _check_walker(task: _Task) -> list[dict[str, Any]]:
         k_est = _waypoint_at(reward, est, t_log, t0)
         base = cursor.copy()
         ret0, heard0 = _continue(base, _Edited(None, None), n_steps, reward, k_true, gamma)
-        heard_log = [(ev.onset_s, ev.instruction) for ev in recorded.events]
-        hist = _history(est, t_log, heard_log, t0, dt)
+        hist = _history(est, t_log, heard_log, t0, dt, vocab)
+        # per model: warmed up once on the history, the recorded words' predicted return
+        warm: dict[str, tuple[Any, float]] = {}
+        floor = -1  # hist's floor (read only where a model warmed up on it)
+        if hist is not None:
+            p, a, floor = hist
+            h = History(p, a, np.array([p[0, 0, 2]]), np.array([floor]), None)
+            for name, pred in predictors.items():
+                if pred is not None:
+                    cur = warm_start(pred[0], h, pred[1])
+                    warm[name] = (
+                        cur,
+                        _predicted_return(pred, cur, vocab[heard0], reward, floor, k_est, gamma),
+                    )
         for e, w in by_t0[t0]:
             twin = cursor.copy()
             ret1, heard1 = _continue(twin, _Edited(e, w), n_steps, reward, k_true, gamma)
@@ -323,34 +330,41 @@ def _check_walker(task: _Task) -> list[dict[str, Any]]:
                 "predicted_change": {},
             }
             for name, pred in predictors.items():
-                if name == "oracle":
+                if pred is None:  # the oracle: the walker's own simulator, fresh noise
                     row["predicted_change"][name] = _oracle_change(
                         cursor, e, w, n_steps, reward, k_true, gamma, cfg, i
                     )
-                    continue
-                model, enc = pred
-                if hist is None:
+                elif name not in warm:
                     row["predicted_change"][name] = None
-                    continue
-                p, a, floor = hist
-                cur = warm_start(
-                    model, History(p, a, np.array([p[0, 0, 2]]), np.array([floor]), None), enc
-                )
-                seqs = np.stack([heard0, heard1])
-                r = []
-                for s in seqs:
-                    pr = rollout_from(model, cur, vocab[s][None], enc)
-                    q = pr.pose[:, 1:]
-                    rw, _ = reward.rollout_rewards(q[..., 0], q[..., 1], q[..., 2], floor, k_est)
-                    r.append(float((rw[0] * gamma ** np.arange(rw.shape[1])).sum()))
-                row["predicted_change"][name] = r[1] - r[0]
+                else:
+                    cur, r0 = warm[name]
+                    r1 = _predicted_return(pred, cur, vocab[heard1], reward, floor, k_est, gamma)
+                    row["predicted_change"][name] = r1 - r0
             out.append(row)
     return out
 
 
+def _predicted_return(
+    pred: tuple[Any, Any],
+    cur: Any,
+    planned: np.ndarray,
+    reward: Any,
+    floor: int,
+    next_wp: int,
+    gamma: float,
+) -> float:
+    """The discounted return of the poses ``pred``'s model predicts from ``cur`` under the
+    encoded words ``planned`` (``N x 27``), scored as MPC scores its candidates."""
+    from pingnav.dynamics.rollout import rollout_from
+
+    model, enc = pred
+    q = rollout_from(model, cur, planned[None], enc).pose[:, 1:]
+    rw, _ = reward.rollout_rewards(q[..., 0], q[..., 1], q[..., 2], floor, next_wp)
+    return float((rw[0] * gamma ** np.arange(rw.shape[1])).sum())
+
+
 def _vocab_matrix() -> np.ndarray:
     from pingnav.mdp.actions import encode_batch
-    from pingnav.mdp.vocabulary import PLANNER_VOCABULARY
 
     return encode_batch(list(PLANNER_VOCABULARY))
 
@@ -390,13 +404,17 @@ def _waypoint_at(reward: Any, poses: np.ndarray, t_log: np.ndarray, t0: float) -
 
 
 def _history(
-    est: np.ndarray, t_log: np.ndarray, words: list[tuple[float, Any]], t0: float, dt: float
+    est: np.ndarray,
+    t_log: np.ndarray,
+    words: list[tuple[float, Any]],
+    t0: float,
+    dt: float,
+    vocab: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The last 20 estimates (every ``dt``) up to ``t0`` on ``t0``'s floor and the words
     heard at them (``words``: onset, instruction), as the PING agent warms its model up;
     None when fewer than two."""
     from pingnav.mdp.actions import ENCODING_SIZE
-    from pingnav.mdp.vocabulary import nearest_index
 
     j0 = int(np.searchsorted(t_log, t0 - 1e-6))
     if j0 >= len(t_log):
@@ -408,7 +426,6 @@ def _history(
     if len(idx) < 2:
         return None
     p = est[idx, :3][None].astype(float)
-    vocab = _vocab_matrix()
     acts = np.zeros((1, len(idx) - 1, ENCODING_SIZE), dtype=np.float32)
     for n, j in enumerate(idx[:-1]):
         t_a, t_b = t_log[j] - 1e-6, t_log[j] + dt - 1e-6
