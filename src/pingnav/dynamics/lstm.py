@@ -266,8 +266,7 @@ class LSTMModel(DynamicsModel):
         for u in range(n_updates):
             idx = torch.from_numpy(rng.integers(0, len(cx), size=min(cfg.batch, len(cx))))
             pred, _ = self.net(tx[idx])
-            m = tm[idx]
-            loss = (((pred - ty[idx]) ** 2).mean(-1) * m).sum() / m.sum().clamp_min(1.0)
+            loss = masked_mse(pred, ty[idx], tm[idx])
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(self.net.parameters(), cfg.clip_norm)
@@ -340,6 +339,12 @@ def _sequences(data: TransitionSet, space: str) -> tuple[list[np.ndarray], list[
             xs.append(step_inputs(seg, space))
             ys.append(seg.steps(space)[1:].astype(np.float32))
     return xs, ys
+
+
+def masked_mse(pred: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> torch.Tensor:
+    """Mean squared error of ``pred`` against ``ty`` (``C x T x 3``) over the steps of
+    mask ``tm`` (``C x T``; at least one step counted)."""
+    return (((pred - ty) ** 2).mean(-1) * tm).sum() / tm.sum().clamp_min(1.0)
 
 
 def _mean_std(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -18,7 +18,15 @@ import torch
 from torch import nn
 
 from pingnav.dynamics.base import DynamicsModel
-from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMNet, LSTMReparam, _chunks, _mean_std
+from pingnav.dynamics.lstm import (
+    LSTMConfig,
+    LSTMModel,
+    LSTMNet,
+    LSTMReparam,
+    _chunks,
+    _mean_std,
+    masked_mse,
+)
 from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec, ModelError
 from pingnav.dynamics.transitions import Segment, TransitionSet, step_inputs
 
@@ -135,11 +143,6 @@ def segment_batch(segments: Sequence[Segment]) -> Batch:
     ]
 
 
-def _masked_mse(pred: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> torch.Tensor:
-    """Mean squared error of ``pred`` against ``ty`` (``C x T x 3``) over mask ``tm``."""
-    return (((pred - ty) ** 2).mean(-1) * tm).sum() / tm.sum().clamp_min(1.0)
-
-
 def hold_out(mask: torch.Tensor, frac: float) -> tuple[torch.Tensor, torch.Tensor]:
     """(fit, held-back) masks ``C x T`` of a batch's step mask: the last ``frac`` of its
     steps in walking order (row by row) are held back, the rest fit; at least one step
@@ -234,7 +237,7 @@ class Scheme(DynamicsModel):
         )
 
     def _loss(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> torch.Tensor:
-        return _masked_mse(self.forward_norm(tx), ty, tm)
+        return masked_mse(self.forward_norm(tx), ty, tm)
 
     def adapt_rule(self) -> tuple[int, float]:
         """(SGD iterations, learning rate) of an update."""

@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from pingnav.dynamics.base import DynamicsModel, State
-from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMNet, LSTMReparam, _chunks
+from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMNet, LSTMReparam, _chunks, masked_mse
 from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec, ModelError
 from pingnav.dynamics.transitions import TransitionSet
 from pingnav.personalization.base import (
@@ -21,7 +21,6 @@ from pingnav.personalization.base import (
     Scheme,
     SchemeConfig,
     UpdateReport,
-    _masked_mse,
     _scheme_config,
     _view,
 )
@@ -215,7 +214,7 @@ class Experts(Scheme):
 
         def loss() -> torch.Tensor:
             l2 = 0.5 * self.config.l2 * sum((p**2).sum() for p in params)
-            return _masked_mse(self.new_user(tx)[0], ty, tm) + l2
+            return masked_mse(self.new_user(tx)[0], ty, tm) + l2
 
         return self._sgd(params, loss)
 

@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from pingnav.dynamics.base import DynamicsModel, State
-from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMNet, _chunks
+from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMNet, _chunks, masked_mse
 from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec
 from pingnav.dynamics.transitions import TransitionSet
 from pingnav.personalization.base import Scheme, SchemeConfig, _scheme_config, _sequences, _view
@@ -200,8 +200,7 @@ class FineTuneMH(Scheme):
             h, _ = self.net.lstm(tx[idx])
             outs = torch.stack([hd(h) for hd in self.net.heads], dim=2)  # B x T x U x 3
             pred = outs[torch.arange(len(idx)), :, tl[idx]]
-            m = tm[idx]
-            loss = (((pred - ty[idx]) ** 2).mean(-1) * m).sum() / m.sum().clamp_min(1.0)
+            loss = masked_mse(pred, ty[idx], tm[idx])
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(self.net.parameters(), cfg.clip_norm)
