@@ -19,7 +19,8 @@ policy's computation alone, batched with other sessions' for ``ping``), ``commit
 (the database's; the commits of sessions due together share a transaction);
 ``client_loop_lag_ms``, how late the client's own event loop runs (the walkers' walker,
 sensors and localizer share it: its share of the round trip); the server's batches
-(rounds, largest, decisions served together) and transactions; the machine's load
+(rounds, largest, decisions served together), transactions and PING model updates (run
+after their answers: count, longest); the machine's load
 average before and after. Targets (issue 16): p99 at most 200 ms for ``ping`` (the
 decisions of concurrent sessions batched), 20 ms for ``navcog``; ``meets_target`` judges
 the service's latency (``service_ms``), the round trip is reported beside it.
@@ -159,6 +160,7 @@ def main() -> None:
             "commit_ms": percentiles(stats.commit_ms),
             "server_batches": health.get("batches", {}),
             "server_commits": health.get("commits", {}),
+            "server_updates": health.get("updates", {}),
             "walked_s_mean": round(sum(float(w["duration_s"]) for w in walks) / len(walks), 1),
             "arrived": sum(bool(w["arrived"]) for w in walks),
             "target_p99_ms": target,

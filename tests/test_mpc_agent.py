@@ -12,6 +12,7 @@ the route and the reward follows it; modes ``mpc`` and ``ping`` decide, log and 
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
@@ -526,6 +527,9 @@ def guided_walk(
     seed: int,
     max_time_s: float,
     mpc: MPCConfig | None = None,
+    *,
+    defer_updates: bool = False,
+    wrap: Any = None,
 ) -> tuple[WalkLog, PINGAgent]:
     """A walk of route 2 with the real walker, phone sensors and localizer, every random
     stream spawned from ``seed`` (as ``pingnav simulate`` does)."""
@@ -543,10 +547,11 @@ def guided_walk(
     sc = SensorConfig()
     sensors = PhoneSensors(plan, sc, np.random.default_rng(s_sensors))
     loc = Localizer(plan, sc, np.random.default_rng(s_loc), start=start)
-    cfg = AgentConfig(mode=mode, mpc=mpc or MPCConfig())
+    cfg = AgentConfig(mode=mode, mpc=mpc or MPCConfig(), defer_updates=defer_updates)
     agent = PINGAgent(model, cfg, np.random.default_rng(s_agent))
+    policy = agent if wrap is None else wrap(agent)
     log = run_guided_walk(
-        plan, route, walker, agent, sensors, loc, WalkConfig(max_time_s=max_time_s)
+        plan, route, walker, policy, sensors, loc, WalkConfig(max_time_s=max_time_s)
     )
     return log, agent
 
@@ -602,6 +607,59 @@ def test_ping_updates_the_experts_every_30_s(cohort: tuple[FloorPlan, Transition
     changed = any(not torch.equal(p, q) for p, q in zip(before, scheme.trainable(), strict=True))
     assert changed == (accepted > 0)
     assert log.metrics["duration_s"] >= 60.0
+
+
+class UpdatesAfterEachTick:
+    """A PING agent whose deferred updates are run after the tick they fell due at (as
+    the service runs them after the answer)."""
+
+    def __init__(self, agent: PINGAgent) -> None:
+        self.agent = agent
+        self.ran_at: list[float] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.agent, name)
+
+    def act(self, obs: Any) -> list[Any]:
+        out = self.agent.act(obs)
+        if self.agent.update_pending:
+            assert self.agent.run_pending_update() and not self.agent.update_pending
+            self.ran_at.append(obs.t_s)
+        return out
+
+
+def test_deferred_updates_decide_as_immediate_ones(cohort: tuple[FloorPlan, TransitionSet]) -> None:
+    plan, ts = cohort
+    scheme = make_scheme("experts", FeatureSpec(), SchemeConfig(expert_updates=20))
+    scheme.pretrain(ts)
+    mpc = MPCConfig(n_candidates=32)
+    now_log, now = guided_walk(plan, copy.deepcopy(scheme), "ping", 6, 65.0, mpc)
+    wrapped: list[UpdatesAfterEachTick] = []
+
+    def wrap(agent: PINGAgent) -> UpdatesAfterEachTick:
+        wrapped.append(UpdatesAfterEachTick(agent))
+        return wrapped[0]
+
+    after_log, after = guided_walk(
+        plan, copy.deepcopy(scheme), "ping", 6, 65.0, mpc, defer_updates=True, wrap=wrap
+    )
+    # the caller ran each update, after the tick it fell due at
+    assert len(wrapped[0].ran_at) == len(now.updates) == 2
+    # ... left pending and never run by the caller, the next decision runs it first
+    late_log, late = guided_walk(
+        plan, copy.deepcopy(scheme), "ping", 6, 65.0, mpc, defer_updates=True
+    )
+    for log, agent in ((after_log, after), (late_log, late)):
+        assert [(e.onset_s, e.instruction) for e in log.events] == [
+            (e.onset_s, e.instruction) for e in now_log.events
+        ]
+        assert [(d["t_s"], d["action"], d["return"]) for d in agent.decisions] == [
+            (d["t_s"], d["action"], d["return"]) for d in now.decisions
+        ]
+        keys = ("t_walk_s", "accepted", "loss_before", "loss_after")
+        assert [[u[k] for k in keys] for u in agent.updates] == [
+            [u[k] for k in keys] for u in now.updates
+        ]
 
 
 def test_agent_modes_need_the_right_model(tiny_model: DynamicsModel) -> None:

@@ -81,6 +81,12 @@ class AgentConfig:
     plan_when_default_silent: bool = False
     """Plan also when NavCog's sequence is silent over the whole horizon (else the agent
     stays silent then, as NavCog would, without a planner call)."""
+    defer_updates: bool = False
+    """Leave a model update that falls due pending, for the caller to run with
+    :meth:`PINGAgent.run_pending_update` (a service runs it after answering, outside the
+    decision batch of all its sessions), instead of inside the tick that logged its last
+    estimate. A pending update still runs before the next decision, so the decisions are
+    the same either way."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     """The planner."""
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -146,6 +152,10 @@ class PINGAgent:
         self._t_walk = 0.0
         self._planner: MPCPlanner | None = None
         self._pending: tuple[Instruction, float] | None = None
+        self._update_due: tuple[list[tuple[tuple[float, float, float, int], int]], float] | None = (
+            None  # the logged estimates of an update due, and the walking time it fell due at
+        )
+        self._replay: list[Instruction] | None = None
         if self.model is not None and self.config.mode != "navcog":
             dur = np.array(
                 [math.ceil(i.duration_s() / self.config.dt_s) for i in PLANNER_VOCABULARY]
@@ -170,9 +180,39 @@ class PINGAgent:
         """Instructions to start now (called at every simulation tick)."""
         return drive(self.act_steps(obs))
 
-    def act_steps(self, obs: Observation) -> Steps[list[Instruction]]:
+    def act_steps(
+        self, obs: Observation, *, said: list[Instruction] | None = None
+    ) -> Steps[list[Instruction]]:
         """:meth:`act` as requests for its model (:mod:`pingnav.planning.batch`), so that
-        the agents of many walks can decide together."""
+        the agents of many walks can decide together.
+
+        ``said``: replay a tick at which the agent said ``said`` (a resumed session): its
+        state moves on as it did then (NavCog's rules beside it, the route's waypoints, the
+        logged estimates and instructions, NavCog's pending utterance), but the planner is
+        not asked (its decision is the spoken instruction of ``said``) and a model update
+        that falls due only starts the next update's data (the update was made then). No
+        model request is made."""
+        self._replay = said
+        try:
+            return (yield from self._act_steps(obs))
+        finally:
+            self._replay = None
+
+    def run_pending_update(self) -> bool:
+        """Run the model update left pending by ``defer_updates`` (see
+        :class:`AgentConfig`); True when one ran."""
+        due, self._update_due = self._update_due, None
+        if due is None:
+            return False
+        self._update_model(*due)
+        return True
+
+    @property
+    def update_pending(self) -> bool:
+        """Whether a model update waits for :meth:`run_pending_update`."""
+        return self._update_due is not None
+
+    def _act_steps(self, obs: Observation) -> Steps[list[Instruction]]:
         rules = self.navcog.act(obs)
         if self.navcog.route is not self._route_seen:  # NavCog re-planned the route (A*)
             self._route_seen = self.navcog.route
@@ -242,13 +282,20 @@ class PINGAgent:
         if self.config.mode == "ping" and len(self._since_update) * self.config.dt_s >= (
             self.config.update_every_s
         ):
-            self._update_model()
+            logged = self._since_update
+            self._since_update = logged[-1:]  # the last pose starts the next batch
+            if self._replay is not None:  # replayed: the update was made then
+                return idx
+            self.run_pending_update()  # one not yet run comes first, in order
+            self._update_due = (logged, self._t_walk)
+            if not self.config.defer_updates:
+                self.run_pending_update()
         return idx
 
-    def _update_model(self) -> None:
+    def _update_model(
+        self, logged: list[tuple[tuple[float, float, float, int], int]], t_walk_s: float
+    ) -> None:
         assert self.model is not None
-        logged = self._since_update
-        self._since_update = logged[-1:]  # the last pose starts the next batch
         runs = _same_floor_runs(logged)
         segs = []
         for run in runs:
@@ -266,7 +313,7 @@ class PINGAgent:
         rep = self.model.update(batch)  # type: ignore[attr-defined]
         self.updates.append(
             {
-                "t_walk_s": self._t_walk,
+                "t_walk_s": t_walk_s,
                 "accepted": rep.accepted,
                 "loss_before": rep.loss_before,
                 "loss_after": rep.loss_after,
@@ -277,6 +324,9 @@ class PINGAgent:
 
     def _decide(self, obs: Observation, rules: list[Instruction]) -> Steps[Instruction | None]:
         assert self.model is not None and self._planner is not None
+        if self._replay is not None:  # a replayed tick: what was said then
+            return next((i for i in self._replay if not i.is_vibration), None)
+        self.run_pending_update()  # decisions use the model updated by then, deferred or not
         h = self.config.history_steps
         e = obs.estimate
         recent = list(self._poses)[-h:]

@@ -105,6 +105,8 @@ class Service:
         self.service_ms: list[float] = []
         """Every estimate from its frame's receipt to its answer's send [ms]: the decision,
         its commit and the event loop's waits."""
+        self.update_ms: list[float] = []
+        """Every PING model update, run after its estimate's answer [ms]."""
 
     # -------------------------------------------------------------- start
     def load(self, say: Any = print) -> None:
@@ -167,7 +169,9 @@ class Service:
             with np.load(io.BytesIO(prof.model_npz)) as z:
                 scheme.load_arrays({k: z[k] for k in z.files})
         rng = np.random.default_rng(np.random.SeedSequence(int(seed_hex, 16)))
-        return PINGAgent(scheme, AgentConfig(mode="ping", mpc=self.models["mpc"]), rng)
+        # updates deferred: the stream runs each after its answer, not in the decision batch
+        cfg = AgentConfig(mode="ping", mpc=self.models["mpc"], defer_updates=True)
+        return PINGAgent(scheme, cfg, rng)
 
     def open_live(self, row: db.SessionRow) -> Live:
         """The session ``row`` in memory. After a restart it is rebuilt from the database:
@@ -451,7 +455,8 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
     async def health() -> dict[str, Any]:
         """200 once the service is ready (maps and experts loaded); ``batches``: the PING
         decisions served together so far (rounds, the largest batch, decisions served);
-        ``commits``: the sessions' commits and the transactions they were written in."""
+        ``commits``: the sessions' commits and the transactions they were written in;
+        ``updates``: the PING model updates run (after their answers) and the longest [ms]."""
         return {
             "status": "ok",
             "ping": svc.models is not None,
@@ -462,6 +467,10 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                 "rounds": svc.batcher.rounds,
                 "largest": svc.batcher.largest,
                 "served": svc.batcher.served,
+            },
+            "updates": {
+                "count": len(svc.update_ms),
+                "max_ms": round(max(svc.update_ms), 3) if svc.update_ms else None,
             },
         }
 
@@ -679,6 +688,15 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                 svc.service_ms.append(service_ms)
                 frame["service_ms"] = round(service_ms, 3)
                 await ws.send_text(json.dumps(frame))
+                if live.agent is not None and live.agent.update_pending:
+                    # the model update that fell due runs after the answer, in its own
+                    # thread beside the batch of the other sessions' decisions (not in
+                    # it), and its profile is committed then; the session's next
+                    # estimate is read after it
+                    t2 = time.perf_counter()
+                    await asyncio.to_thread(live.agent.run_pending_update)
+                    svc.update_ms.append((time.perf_counter() - t2) * 1000.0)
+                    await svc.commit(live, {"t_s": m.t_s})
         except WebSocketDisconnect:
             pass
         finally:

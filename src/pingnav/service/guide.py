@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from pingnav.agent import PINGAgent
 from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route
 from pingnav.mdp.actions import Instruction
@@ -211,31 +212,15 @@ def replay_tick(policy: Any, obs: Any, said: list[Instruction]) -> None:
     """Show ``policy`` the observation ``obs`` of a tick at which it said ``said``, so that
     its state moves on as it did then, without asking it to decide anew.
 
-    NavCog's rules are deterministic: they are simply asked again. A PING agent's own
-    decision (the planner's) is not recomputed: for this tick its ``_decide`` answers what
-    was said, and a model update that falls due only starts the next update's data, as
-    :meth:`~pingnav.agent.PINGAgent._update_model` does (the update itself is in the
-    profile already). Everything else of the agent (NavCog's rules beside it, the route's
-    waypoints, the logged estimates and instructions, NavCog's pending utterance) runs as
-    it ran.
+    NavCog's rules are deterministic: they are simply asked again. A PING agent replays
+    the tick (:meth:`~pingnav.agent.PINGAgent.act_steps` with ``said``): its planner is
+    not asked and a model update that fell due then is not made again (it is in the
+    profile already).
     """
-    if not hasattr(policy, "_decide"):
+    if isinstance(policy, PINGAgent):
+        drive(policy.act_steps(obs, said=said))
+    else:
         policy.act(obs)
-        return
-    spoken = next((i for i in said if not i.is_vibration), None)
-
-    def decided(_obs: Any, _rules: Any) -> Steps[Instruction | None]:
-        return spoken
-        yield  # a generator, as _decide is
-
-    def data_only() -> None:
-        policy._since_update = policy._since_update[-1:]
-
-    policy._decide, policy._update_model = decided, data_only
-    try:
-        drive(policy.act_steps(obs))
-    finally:
-        del policy._decide, policy._update_model
 
 
 def run_alone(gen: Steps[dict[str, Any]]) -> dict[str, Any]:
