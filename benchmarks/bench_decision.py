@@ -18,6 +18,11 @@ of the engine issue: at most 10 ms batched), also in process CPU time (the figur
 trust on a shared machine: it leaves out the time other processes had the core), the
 serving rounds, and the model rows stepped per decision (distinct candidate prefixes
 over the horizon, against 128 x 40).
+``--member-tolerance T`` leaves out the weighted-experts members of negligible weight
+(``MPCConfig.member_tolerance``): both sets then decide with it, and a third copy of every
+walk decides exactly (T = 0, batched) from the same states; reported beside its time:
+how many decisions are the same as the exact ones (the same tick and instruction, in
+order: a walk whose decision differed then walks elsewhere) and the members stepped.
 ``--profile`` prints where the batched decisions' time goes (cProfile; not in the
 figures). One PyTorch / BLAS thread.
 """
@@ -45,7 +50,15 @@ def main() -> None:
     ap.add_argument("--lead", type=float, default=4.0, help="seconds walked past the 30 s")
     ap.add_argument("--ticks", type=int, default=60, help="ticks timed (0.1 s each)")
     ap.add_argument("--profile", action="store_true", help="cProfile the batched ticks")
+    ap.add_argument(
+        "--member-tolerance",
+        type=float,
+        default=0.0,
+        help="leave out members of negligible weight (MPCConfig.member_tolerance)",
+    )
     args = ap.parse_args()
+
+    import dataclasses
 
     import numpy as np
 
@@ -57,7 +70,8 @@ def main() -> None:
         trial_route,
     )
     from pingnav.experiments.runner import LocalRunner, limit_threads
-    from pingnav.planning.batch import execute
+    from pingnav.planning.batch import execute, prepare
+    from pingnav.planning.mpc import MPCConfig
 
     limit_threads(1)
     cfg = NavigationConfig(
@@ -67,6 +81,7 @@ def main() -> None:
         cohort_users=args.users,
         model_updates=args.updates,
         workers=1,
+        mpc=MPCConfig(member_tolerance=args.member_tolerance),
     )
     t0 = time.perf_counter()
     models = train_models(cfg, runner=LocalRunner(1))
@@ -80,6 +95,23 @@ def main() -> None:
     def agents(ws: list[Any]) -> list[Any]:
         return [w.policy for w in ws]
 
+    lead_decisions = [len(a.decisions) for a in agents(walks)]
+    modes: list[tuple[str, list[Any], Any]] = [("batched", walks, execute), ("alone", copies, None)]
+    if args.member_tolerance > 0:
+        exact = [w.copy() for w in walks]
+        for w in exact:  # the same walk, every member stepped
+            a = w.policy
+            a.config = dataclasses.replace(
+                a.config, mpc=dataclasses.replace(a.config.mpc, member_tolerance=0.0)
+            )
+        modes.append(("exact", exact, execute))
+        kept = [prepare(a.model, member_tolerance=args.member_tolerance) for a in agents(walks)]
+        n_members = [
+            int(h.stack.active.sum()) if h.stack.active is not None else h.stack.m + h.stack.own
+            for h in kept
+            if h.stack is not None
+        ]
+
     result: dict[str, Any] = {
         "config": {k: v for k, v in vars(args).items() if k != "out"},
         "torch_threads": 1,
@@ -90,7 +122,8 @@ def main() -> None:
     def alone(reqs: list[Any]) -> list[Any]:  # every request served on its own
         return [execute([r])[0] for r in reqs]
 
-    for mode, ws, ex in (("batched", walks, execute), ("alone", copies, alone)):
+    for mode, ws, ex0 in modes:
+        ex = alone if ex0 is None else ex0
         before = [len(a.decisions) for a in agents(ws)]
         timer: dict[str, float] = {}
         prof = cProfile.Profile() if args.profile and mode == "batched" else None
@@ -121,6 +154,25 @@ def main() -> None:
         for a, b in zip(agents(walks), agents(copies), strict=True)
     )
     result["same_actions_batched_and_alone"] = same
+    if args.member_tolerance > 0:
+        ex_agents = agents(modes[2][1])
+        pairs = 0
+        equal = 0
+        for a, b, n0 in zip(agents(walks), ex_agents, lead_decisions, strict=True):
+            for da, db in zip(a.decisions[n0:], b.decisions[n0:], strict=False):
+                pairs += 1
+                if (da["t_s"], da["action"]) != (db["t_s"], db["action"]):
+                    break
+                equal += 1
+        result["member_tolerance"] = args.member_tolerance
+        result["members_stepped_mean"] = round(float(np.mean(n_members)), 2)
+        result["members_total"] = kept[0].stack.m + kept[0].stack.own if kept[0].stack else None
+        result["decisions_same_as_exact"] = f"{equal}/{pairs}"
+        result["speedup_vs_exact"] = round(
+            result["exact"]["ms_per_walker_decision"]
+            / max(result["batched"]["ms_per_walker_decision"], 1e-9),
+            2,
+        )
     b, a = result["batched"], result["alone"]
     result["speedup"] = round(
         a["ms_per_walker_decision"] / max(b["ms_per_walker_decision"], 1e-9), 2

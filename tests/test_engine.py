@@ -102,6 +102,55 @@ def test_experts_of_many_walkers_step_together_as_alone(models: dict[str, object
     assert np.allclose(rb[1][1], to_executor_state(hb, sb2)[1], atol=1e-5)
 
 
+def test_members_of_negligible_weight_are_left_out_within_their_bound(
+    models: dict[str, object],
+) -> None:
+    a, b = fresh_experts(models), fresh_experts(models)
+    with torch.no_grad():  # a: every member weighs something, the first ones little
+        w = a.combiner.weight
+        w.copy_(torch.randn(w.shape, generator=torch.Generator().manual_seed(5)))
+        w[:, :3] *= 1e-3
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((6, a.input_size)).astype(np.float32)
+    st = tuple(0.5 * rng.standard_normal(s.shape).astype(np.float32) for s in a.initial_state(6))
+    exact = prepare(a)
+    assert exact.stack is not None and exact.stack.active is None
+    (y_exact, _), (y_b, _) = execute(
+        [
+            StepRequest(exact, x, to_executor_state(exact, st)),
+            StepRequest(prepare(b), x, to_executor_state(prepare(b), st)),
+        ]
+    )
+    left_out = []
+    for tol in (1e-6, 0.05, 0.5):
+        h = prepare(a, member_tolerance=tol)
+        s = h.stack
+        assert s is not None
+        if s.active is None:  # nothing small enough: the exact handle's weights
+            assert tol < 0.01
+            continue
+        assert 0 < s.dropped_bound <= tol and s.active.any() and not s.active.all()
+        left_out.append(int((~s.active).sum()))
+        ((y, (hn, cn)),) = execute([StepRequest(h, x, to_executor_state(h, st))])
+        # each output moves by at most the left-out members' bound, in its units
+        assert np.all(np.abs(y - y_exact) <= s.dropped_bound * s.out_std + 1e-5)
+        # the left-out members' states are not stepped (zero)
+        assert not hn[~s.active].any() and not cn[~s.active].any()
+        # served between schemes that keep every member, each answer is its own
+        (rb, r, rb2) = execute(
+            [
+                StepRequest(prepare(b), x, to_executor_state(prepare(b), st)),
+                StepRequest(h, x, to_executor_state(h, st)),
+                StepRequest(prepare(b), x, to_executor_state(prepare(b), st)),
+            ]
+        )
+        assert np.allclose(r[0], y, atol=1e-5) and np.allclose(r[1][0], hn, atol=1e-5)
+        assert np.allclose(rb[0], y_b, atol=1e-5) and np.allclose(rb2[0], y_b, atol=1e-5)
+    assert len(left_out) >= 2 and left_out == sorted(left_out)  # more left out as tol grows
+    with pytest.raises(ValueError, match="member_tolerance"):
+        prepare(a, member_tolerance=-1.0)
+
+
 @pytest.mark.parametrize("which", ["agnostic", "experts"])
 def test_prefix_shared_rollout_equals_the_plain_one(models: dict[str, object], which: str) -> None:
     from pingnav.building.default import default_building

@@ -355,7 +355,7 @@ class PINGAgent:
         if busy > 0:  # speech is playing: silence is the only action, nothing to plan
             return None
         t0 = time.perf_counter()
-        handle = prepare(self.model)
+        handle = prepare(self.model, member_tolerance=self.config.mpc.member_tolerance)
         cur = yield from warm_start_steps(
             handle, History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None), self._enc
         )

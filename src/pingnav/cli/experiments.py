@@ -593,6 +593,14 @@ def experiment_adaptation(
     show_default=True,
     help="MPC horizon [0.5 s steps].",
 )
+@click.option(
+    "--member-tolerance",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    show_default=True,
+    help="Leave out of the MPC's rollouts the weighted-experts members whose outputs, all "
+    "together, move a normalized prediction by at most this much per step (0: all, exact).",
+)
 @route_options(routes=True)
 @click.option(
     "--batch/--no-batch",
@@ -611,6 +619,7 @@ def experiment_navigation(
     updates: int,
     candidates: int,
     horizon: int,
+    member_tolerance: float,
     map_spec: str | None,
     start: str | None,
     goal: str | None,
@@ -634,7 +643,9 @@ def experiment_navigation(
     from pingnav.planning.mpc import MPCConfig
 
     try:
-        mpc = MPCConfig(horizon_steps=horizon, n_candidates=candidates)
+        mpc = MPCConfig(
+            horizon_steps=horizon, n_candidates=candidates, member_tolerance=member_tolerance
+        )
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--horizon/--candidates") from None
     cfg = NavigationConfig(

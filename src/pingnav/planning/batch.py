@@ -16,9 +16,20 @@ serves compatible ones in one call:
   product over walkers (:class:`StepHandle`).
 
 A request's result does not depend on what else is served with it, except for the
-rounding of the batched matrix products. A state handed around by requests is in the
-executor's layout for that model (:func:`initial_state`, :func:`to_executor_state`): the
-model's own for most models, ``(h, c)`` of ``B x n x H`` for stacked experts.
+rounding of the batched matrix products.
+
+Members of negligible weight (``prepare(model, member_tolerance=tol)``, ``tol > 0``): a
+weighted-experts member ``j`` enters the scheme's normalized prediction only through its
+block ``W_j`` of the folded output weights, ``W_j h_j`` with ``|h_j| < 1``, so leaving it
+out changes each normalized output of a step by less than the L1 norm of its row of
+``W_j``. The members with the smallest such bounds are left out while their bounds sum to
+at most ``tol`` (of an output's standard deviation, per step): their states are not
+stepped and their output weights are zero. A batch steps the shared experts that any of
+its schemes keeps. ``tol = 0`` (the default) keeps every member: exact.
+
+A state handed around by requests is in the executor's layout for that model
+(:func:`initial_state`, :func:`to_executor_state`): the model's own for most models,
+``(h, c)`` of ``B x n x H`` for stacked experts.
 
 :func:`rollout_tree` predicts candidate instruction sequences of the MPC over their
 shared prefixes: candidates that agree on their first ``j`` instructions share the first
@@ -27,6 +38,7 @@ shared prefixes: candidates that agree on their first ``j`` instructions share t
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -98,11 +110,21 @@ class _ExpertsStack:
     b_out: torch.Tensor  # 3 x 1
     out_mean: np.ndarray
     out_std: np.ndarray
+    active: np.ndarray | None = None
+    """Which of the ``m + own`` members are stepped (None: all; see the module docstring
+    on ``member_tolerance``)."""
+    dropped_bound: float = 0.0
+    """The most the left-out members change a normalized output in one step."""
 
 
-def prepare(model: DynamicsModel) -> StepHandle:
-    """The handle of ``model`` for batched steps (see the module docstring)."""
+def prepare(model: DynamicsModel, *, member_tolerance: float = 0.0) -> StepHandle:
+    """The handle of ``model`` for batched steps (see the module docstring; a
+    ``member_tolerance`` > 0 leaves out weighted-experts members of negligible weight)."""
+    if member_tolerance < 0:
+        raise ValueError(f"member_tolerance must be >= 0, not {member_tolerance}")
     stack = _experts_stack(model)
+    if stack is not None and member_tolerance > 0:
+        stack = _without_negligible(stack, member_tolerance)
     if stack is not None:
         experts = tuple(id(e) for e in model.expert_models)  # type: ignore[attr-defined]
         group: tuple[object, ...] = ("experts", experts, stack.hidden, stack.own, model.input_size)
@@ -134,6 +156,27 @@ def _experts_stack(model: DynamicsModel) -> _ExpertsStack | None:
         b_out=st.b_out,
         out_mean=np.asarray(model.out_mean, dtype=np.float64),  # type: ignore[attr-defined]
         out_std=np.asarray(model.out_std, dtype=np.float64),  # type: ignore[attr-defined]
+    )
+
+
+def _without_negligible(s: _ExpertsStack, tol: float) -> _ExpertsStack:
+    """``s`` without the members whose output bounds sum to at most ``tol`` (smallest
+    first; at least one member stays)."""
+    n, hh = s.m + s.own, s.hidden
+    w_out = s.w_out.numpy().reshape(3, n, hh)
+    bound = np.abs(w_out).sum(axis=2).max(axis=0).astype(np.float64)  # per member
+    active = np.ones(n, dtype=bool)
+    total = 0.0
+    for j in np.argsort(bound, kind="stable"):
+        if active.sum() == 1 or total + bound[j] > tol:
+            break
+        total += float(bound[j])
+        active[j] = False
+    if active.all():
+        return s
+    kept = np.where(active[None, :, None], w_out, 0.0).reshape(3, n * hh)
+    return dataclasses.replace(
+        s, w_out=torch.from_numpy(np.ascontiguousarray(kept)), active=active, dropped_bound=total
     )
 
 
@@ -349,7 +392,10 @@ def _sequences(reqs: list[SequenceRequest]) -> list[State]:
 def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
     """One step of K weighted-experts schemes over the same experts (module docstring):
     feature-major (features x rows) as ``Experts._step_stacked``, the shared experts'
-    gates of all rows in one product, each scheme's own member and output apart."""
+    gates of all rows in one product, each scheme's own member and output apart. When a
+    scheme leaves members out (``active``), each member is stepped over the rows of the
+    schemes that keep it only (:func:`_sparse_gates`); a left-out member's state is
+    zero."""
     s0 = reqs[0].handle.stack
     assert s0 is not None
     m, own, hh = s0.m, s0.own, s0.hidden
@@ -368,37 +414,34 @@ def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
     else:
         h0 = np.concatenate([r.state[0] for r in reqs], axis=2)
         c0 = np.concatenate([r.state[1] for r in reqs], axis=2)
-    h_new = np.empty((n, hh, total), dtype=np.float32)
-    c_new = np.empty((n, hh, total), dtype=np.float32)
+    sparse = any(r.handle.stack.active is not None for r in reqs)  # type: ignore[union-attr]
+    alloc = np.zeros if sparse else np.empty
+    h_new = alloc((n, hh, total), dtype=np.float32)
+    c_new = alloc((n, hh, total), dtype=np.float32)
     y_all = np.empty((total, STEP_SIZE), dtype=np.float64)
     with torch.inference_mode():
         tx = torch.from_numpy(x1)
         th = torch.from_numpy(np.ascontiguousarray(h0))
-        g = torch.empty((n, 4 * hh, total))
-        if m:
-            torch.mm(s0.w_in_sh, tx, out=g[:m].view(m * 4 * hh, total))
-            g[:m].baddbmm_(s0.w_hh_sh, th[:m])
-        if own:
-            lo = 0
-            for r, b in zip(reqs, sizes, strict=True):
-                s = r.handle.stack
-                assert s is not None
-                part = torch.mm(s.w_in_own, tx[:, lo : lo + b])
-                part.addmm_(s.w_hh_own, th[m, :, lo : lo + b])
-                g[m, :, lo : lo + b] = part
-                lo += b
-        g4 = g.view(n, 4, hh, total)
-        g4[:, :2].sigmoid_()
-        gi, gf, gc, go = g4.unbind(1)  # PyTorch's gate order: input, forget, cell, output
-        gc.tanh_()
-        go.sigmoid_()
-        c = torch.from_numpy(c_new)
-        torch.mul(gf, torch.from_numpy(np.ascontiguousarray(c0)), out=c)
-        c.addcmul_(gi, gc)
-        h = torch.from_numpy(h_new)
-        torch.tanh(c, out=h)
-        h.mul_(go)
-        flat = h.view(n * hh, total)
+        tc = torch.from_numpy(np.ascontiguousarray(c0))
+        if sparse:
+            _sparse_gates(reqs, sizes, tx, th, tc, torch.from_numpy(h_new), torch.from_numpy(c_new))
+        else:
+            g = torch.empty((n, 4 * hh, total))
+            if m:
+                torch.mm(s0.w_in_sh, tx, out=g[:m].view(m * 4 * hh, total))
+                g[:m].baddbmm_(s0.w_hh_sh, th[:m])
+            if own:
+                lo = 0
+                for r, b in zip(reqs, sizes, strict=True):
+                    s = r.handle.stack
+                    assert s is not None
+                    part = torch.mm(s.w_in_own, tx[:, lo : lo + b])
+                    part.addmm_(s.w_hh_own, th[m, :, lo : lo + b])
+                    g[m, :, lo : lo + b] = part
+                    lo += b
+            g4 = g.view(n, 4, hh, total)
+            _cell(g4, tc, torch.from_numpy(h_new), torch.from_numpy(c_new))
+        flat = torch.from_numpy(h_new).view(n * hh, total)
         lo = 0
         for r, b in zip(reqs, sizes, strict=True):
             s = r.handle.stack
@@ -412,6 +455,83 @@ def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
         out.append((y_all[lo : lo + b], (h_new[:, :, lo : lo + b], c_new[:, :, lo : lo + b])))
         lo += b
     return out
+
+
+def _cell(g4: torch.Tensor, c0: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> None:
+    """The LSTM cell on gates ``g4`` (``... x 4 x H x B``, pre-activation, overwritten):
+    the new cell state into ``c`` and the hidden one into ``h`` (``... x H x B``)."""
+    g4[..., :2, :, :].sigmoid_()
+    gi, gf, gc, go = g4.unbind(-3)  # PyTorch's gate order: input, forget, cell, output
+    gc.tanh_()
+    go.sigmoid_()
+    torch.mul(gf, c0, out=c)
+    c.addcmul_(gi, gc)
+    torch.tanh(c, out=h)
+    h.mul_(go)
+
+
+def _sparse_gates(
+    reqs: list[StepRequest],
+    sizes: list[int],
+    tx: torch.Tensor,
+    th: torch.Tensor,
+    tc: torch.Tensor,
+    h_new: torch.Tensor,
+    c_new: torch.Tensor,
+) -> None:
+    """The step of :func:`_experts_steps` when members are left out: every member over
+    the columns (rows of the batch) of the schemes that keep it, the gates of all of them
+    side by side in one cell step, the new states scattered back (the others stay
+    zero)."""
+    s0 = reqs[0].handle.stack
+    assert s0 is not None
+    m, own, hh = s0.m, s0.own, s0.hidden
+    d1 = tx.shape[0]
+    w_in_sh = s0.w_in_sh.view(m, 4 * hh, d1)
+    bounds = np.cumsum([0, *sizes])
+    keep = [r.handle.stack.active for r in reqs]  # type: ignore[union-attr]
+    parts: list[tuple[int, Any]] = []  # (member, columns: a slice or an index tensor)
+    gates: list[torch.Tensor] = []
+    for j in range(m):
+        on = [k for k, a in enumerate(keep) if a is None or a[j]]
+        if not on:
+            continue
+        if len(on) == len(reqs):
+            cols: Any = slice(None)
+        elif on[-1] - on[0] + 1 == len(on):  # neighbours: one run of columns
+            cols = slice(int(bounds[on[0]]), int(bounds[on[-1] + 1]))
+        else:
+            cols = torch.from_numpy(
+                np.concatenate([np.arange(bounds[k], bounds[k + 1]) for k in on])
+            )
+        g = torch.mm(w_in_sh[j], tx[:, cols])
+        g.addmm_(s0.w_hh_sh[j], th[j][:, cols])
+        parts.append((j, cols))
+        gates.append(g)
+    if own:
+        for k, (r, a) in enumerate(zip(reqs, keep, strict=True)):
+            if a is not None and not a[m]:
+                continue
+            s = r.handle.stack
+            assert s is not None
+            cols = slice(int(bounds[k]), int(bounds[k + 1]))
+            g = torch.mm(s.w_in_own, tx[:, cols])
+            g.addmm_(s.w_hh_own, th[m][:, cols])
+            parts.append((m, cols))
+            gates.append(g)
+    if not gates:
+        return
+    widths = [g.shape[1] for g in gates]
+    g4 = torch.cat([g.view(4, hh, -1) for g in gates], dim=2)
+    c0 = torch.cat([tc[j][:, cols] for j, cols in parts], dim=1)
+    h = torch.empty((hh, g4.shape[2]))
+    c = torch.empty((hh, g4.shape[2]))
+    _cell(g4, c0, h, c)
+    lo = 0
+    for (j, cols), w in zip(parts, widths, strict=True):
+        h_new[j][:, cols] = h[:, lo : lo + w]
+        c_new[j][:, cols] = c[:, lo : lo + w]
+        lo += w
 
 
 # ---------------------------------------------------------------------------- rollouts

@@ -80,6 +80,10 @@ class MPCConfig:
     """``perturb``: the chance that a sample gets one extra random instruction (0 by
     default: on validation walkers, seed 1000, 0.25 gave lower rewards and more
     unarrived walks than 0; ``docs/planning.md``)."""
+    member_tolerance: float = 0.0
+    """Weighted-experts members whose outputs, all together, can change a normalized
+    prediction by at most this much per step are not rolled out
+    (:func:`pingnav.planning.batch.prepare`); 0: every member, exact."""
     default_margin: float = 2.0
     """The default policy's sequence is kept unless another candidate's predicted return
     beats it by this much (reward units: 1 = one step of -1). A model's small errors then
@@ -94,6 +98,8 @@ class MPCConfig:
             raise ValueError(f"sampling must be 'perturb' or 'uniform', not {self.sampling!r}")
         if self.max_shift_steps < 0 or not (0 <= self.p_drop <= 1 and 0 <= self.p_extra <= 1):
             raise ValueError("max_shift_steps must be >= 0 and p_drop, p_extra in [0, 1]")
+        if self.member_tolerance < 0:
+            raise ValueError("member_tolerance must be >= 0")
 
 
 @dataclass
@@ -271,7 +277,7 @@ class MPCPlanner:
         t0 = time.perf_counter()
         seqs = self.candidates(busy_steps, default)
         c = len(seqs)
-        handle = handle or prepare(self.model)
+        handle = handle or prepare(self.model, member_tolerance=self.config.member_tolerance)
         cur = Cursor(
             to_executor_state(handle, cursor.state),
             cursor.last_step,
