@@ -26,6 +26,7 @@ from pingnav.experiments.navigation import (
 )
 from pingnav.mdp.vocabulary import encode_vocabulary
 from pingnav.planning.batch import (
+    SPARSE_SHARE,
     StepRequest,
     drive,
     execute,
@@ -106,36 +107,39 @@ def test_members_of_negligible_weight_are_left_out_within_their_bound(
     models: dict[str, object],
 ) -> None:
     a, b = fresh_experts(models), fresh_experts(models)
-    with torch.no_grad():  # a: every member weighs something, the first ones little
+    with torch.no_grad():  # a: every member weighs something, some of them little
         w = a.combiner.weight
         w.copy_(torch.randn(w.shape, generator=torch.Generator().manual_seed(5)))
-        w[:, :3] *= 1e-3
+        w[:, : w.shape[1] - 3] *= 1e-3  # all but the last member
     rng = np.random.default_rng(1)
     x = rng.standard_normal((6, a.input_size)).astype(np.float32)
     st = tuple(0.5 * rng.standard_normal(s.shape).astype(np.float32) for s in a.initial_state(6))
     exact = prepare(a)
     assert exact.stack is not None and exact.stack.active is None
+    n = exact.stack.m + exact.stack.own
     (y_exact, _), (y_b, _) = execute(
         [
             StepRequest(exact, x, to_executor_state(exact, st)),
             StepRequest(prepare(b), x, to_executor_state(prepare(b), st)),
         ]
     )
-    left_out = []
-    for tol in (1e-6, 0.05, 0.5):
-        h = prepare(a, member_tolerance=tol)
+    # each member's bound, as the module docstring defines it; tolerances that leave out
+    # 1, 2, ... of them (smallest first)
+    bound = np.sort(np.abs(exact.stack.w_out.numpy().reshape(3, n, -1)).sum(2).max(0))
+    assert n >= 3 and prepare(a, member_tolerance=0.99 * bound[0]).stack.active is None
+    left_out, sparse = [], []
+    for tol in np.cumsum(bound[: n - 1]) * 1.0001:
+        h = prepare(a, member_tolerance=float(tol))
         s = h.stack
-        assert s is not None
-        if s.active is None:  # nothing small enough: the exact handle's weights
-            assert tol < 0.01
-            continue
+        assert s is not None and s.active is not None
         assert 0 < s.dropped_bound <= tol and s.active.any() and not s.active.all()
         left_out.append(int((~s.active).sum()))
         ((y, (hn, cn)),) = execute([StepRequest(h, x, to_executor_state(h, st))])
         # each output moves by at most the left-out members' bound, in its units
         assert np.all(np.abs(y - y_exact) <= s.dropped_bound * s.out_std + 1e-5)
-        # the left-out members' states are not stepped (zero)
-        assert not hn[~s.active].any() and not cn[~s.active].any()
+        if s.active.sum() <= SPARSE_SHARE * len(s.active):  # most left out: not stepped
+            sparse.append(tol)
+            assert not hn[~s.active].any() and not cn[~s.active].any()
         # served between schemes that keep every member, each answer is its own
         (rb, r, rb2) = execute(
             [
@@ -144,9 +148,12 @@ def test_members_of_negligible_weight_are_left_out_within_their_bound(
                 StepRequest(prepare(b), x, to_executor_state(prepare(b), st)),
             ]
         )
-        assert np.allclose(r[0], y, atol=1e-5) and np.allclose(r[1][0], hn, atol=1e-5)
+        kept = s.active
+        assert np.allclose(r[0], y, atol=1e-5)
+        assert np.allclose(r[1][0][kept], hn[kept], atol=1e-5)  # the kept members' states
         assert np.allclose(rb[0], y_b, atol=1e-5) and np.allclose(rb2[0], y_b, atol=1e-5)
-    assert len(left_out) >= 2 and left_out == sorted(left_out)  # more left out as tol grows
+    assert left_out == list(range(1, n))
+    assert sparse and len(sparse) < len(left_out)  # both ways of stepping were served
     with pytest.raises(ValueError, match="member_tolerance"):
         prepare(a, member_tolerance=-1.0)
 

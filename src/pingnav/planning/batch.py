@@ -23,9 +23,10 @@ weighted-experts member ``j`` enters the scheme's normalized prediction only thr
 block ``W_j`` of the folded output weights, ``W_j h_j`` with ``|h_j| < 1``, so leaving it
 out changes each normalized output of a step by less than the L1 norm of its row of
 ``W_j``. The members with the smallest such bounds are left out while their bounds sum to
-at most ``tol`` (of an output's standard deviation, per step): their states are not
-stepped and their output weights are zero. A batch steps the shared experts that any of
-its schemes keeps. ``tol = 0`` (the default) keeps every member: exact.
+at most ``tol`` (of an output's standard deviation, per step): they are given zero
+output weights, and when most members are left out they are not stepped
+either (each member over the rows of the schemes that keep it). ``tol = 0`` (the
+default) keeps every member: exact.
 
 A state handed around by requests is in the executor's layout for that model
 (:func:`initial_state`, :func:`to_executor_state`): the model's own for most models,
@@ -392,10 +393,11 @@ def _sequences(reqs: list[SequenceRequest]) -> list[State]:
 def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
     """One step of K weighted-experts schemes over the same experts (module docstring):
     feature-major (features x rows) as ``Experts._step_stacked``, the shared experts'
-    gates of all rows in one product, each scheme's own member and output apart. When a
-    scheme leaves members out (``active``), each member is stepped over the rows of the
-    schemes that keep it only (:func:`_sparse_gates`); a left-out member's state is
-    zero."""
+    gates of all rows in one product, each scheme's own member and output apart. When
+    the schemes leave most members out (``active``, :data:`SPARSE_SHARE`), each member is
+    stepped over the rows of the schemes that keep it only (:func:`_sparse_gates`; a
+    left-out member's state is then zero); else every member is stepped and a left-out
+    one's output weights are zero."""
     s0 = reqs[0].handle.stack
     assert s0 is not None
     m, own, hh = s0.m, s0.own, s0.hidden
@@ -414,7 +416,7 @@ def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
     else:
         h0 = np.concatenate([r.state[0] for r in reqs], axis=2)
         c0 = np.concatenate([r.state[1] for r in reqs], axis=2)
-    sparse = any(r.handle.stack.active is not None for r in reqs)  # type: ignore[union-attr]
+    sparse = _sparse_pays(reqs, sizes)
     alloc = np.zeros if sparse else np.empty
     h_new = alloc((n, hh, total), dtype=np.float32)
     c_new = alloc((n, hh, total), dtype=np.float32)
@@ -455,6 +457,29 @@ def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
         out.append((y_all[lo : lo + b], (h_new[:, :, lo : lo + b], c_new[:, :, lo : lo + b])))
         lo += b
     return out
+
+
+SPARSE_SHARE = 0.6
+"""Members are stepped over the rows of the schemes that keep them only when that is at
+most this share of every member over every row; else every member is stepped and a
+left-out one only has zero output weights (the gathers of the sparse step cost more
+than the products they save when few members are left out: measured along the
+evaluation's walks, where the adapted combiners keep 9 of 10 members at tolerance 0.05)."""
+
+
+def _sparse_pays(reqs: list[StepRequest], sizes: list[int]) -> bool:
+    """Whether :func:`_sparse_gates` serves ``reqs`` (see :data:`SPARSE_SHARE`)."""
+    stacks = [r.handle.stack for r in reqs]
+    if all(s is None or s.active is None for s in stacks):
+        return False
+    s0 = stacks[0]
+    assert s0 is not None
+    n = s0.m + s0.own
+    kept = sum(
+        b * (n if s is None or s.active is None else int(s.active.sum()))
+        for s, b in zip(stacks, sizes, strict=True)
+    )
+    return kept <= SPARSE_SHARE * n * sum(sizes)
 
 
 def _cell(g4: torch.Tensor, c0: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> None:

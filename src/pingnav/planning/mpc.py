@@ -83,7 +83,9 @@ class MPCConfig:
     member_tolerance: float = 0.0
     """Weighted-experts members whose outputs, all together, can change a normalized
     prediction by at most this much per step are not rolled out
-    (:func:`pingnav.planning.batch.prepare`); 0: every member, exact."""
+    (:func:`pingnav.planning.batch.prepare`); 0: every member, exact (the default: the
+    evaluation's adapted experts keep 9 of 10 members at 0.05, so it saves them nothing;
+    quickly trained experts keep about 2; ``docs/engine.md``)."""
     default_margin: float = 2.0
     """The default policy's sequence is kept unless another candidate's predicted return
     beats it by this much (reward units: 1 = one step of -1). A model's small errors then
