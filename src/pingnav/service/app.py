@@ -15,6 +15,7 @@ import json
 import math
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -83,6 +84,9 @@ class Live:
     """Log records not yet committed (see :meth:`Service.commit`)."""
     bucket: float = 0.0
     bucket_t: float = field(default_factory=time.monotonic)
+    update: asyncio.Future[None] | None = None
+    """The agent's model update running after the answer it fell due at (awaited before
+    the session's next decision or its end)."""
 
 
 class Service:
@@ -107,6 +111,9 @@ class Service:
         its commit and the event loop's waits."""
         self.update_ms: list[float] = []
         """Every PING model update, run after its estimate's answer [ms]."""
+        self.updater = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pingnav-update")
+        """The thread the sessions' model updates run in, one after the other (beside the
+        batch of decisions, not in it; several at once would share the same cores)."""
 
     # -------------------------------------------------------------- start
     def load(self, say: Any = print) -> None:
@@ -223,6 +230,28 @@ class Service:
             return False
         live.bucket -= 1.0
         return True
+
+    def start_update(self, live: Live) -> None:
+        """Run the model update that fell due at the answer just sent, in
+        :attr:`updater`; the session's next decision awaits it (:meth:`await_update`), so
+        it decides with the updated model, as an agent that updates at once; its profile
+        is committed with that decision's commit."""
+        agent = live.agent
+        if agent is None or not agent.update_pending:
+            return
+
+        def run() -> None:
+            t0 = time.perf_counter()
+            agent.run_pending_update()
+            self.update_ms.append((time.perf_counter() - t0) * 1000.0)
+
+        live.update = asyncio.get_running_loop().run_in_executor(self.updater, run)
+
+    async def await_update(self, live: Live) -> None:
+        """Wait for the session's model update started by :meth:`start_update`."""
+        if live.update is not None:
+            fut, live.update = live.update, None
+            await fut
 
     def walked_s(self, live: Live) -> float:
         g = live.guide
@@ -435,6 +464,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
         yield
         await svc.batcher.stop()
         await svc.committer.stop()
+        svc.updater.shutdown(wait=True)
 
     app = FastAPI(
         title="pingnav guidance service",
@@ -672,6 +702,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                     await ws.send_json(e.frame())
                     continue
                 t0 = time.perf_counter()
+                await svc.await_update(live)  # decide with the model updated by now
                 gen = live.guide.steps(m)
                 frame = run_alone(gen) if live.agent is None else await svc.batcher.submit(gen)
                 ms = (time.perf_counter() - t0) * 1000.0
@@ -688,15 +719,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                 svc.service_ms.append(service_ms)
                 frame["service_ms"] = round(service_ms, 3)
                 await ws.send_text(json.dumps(frame))
-                if live.agent is not None and live.agent.update_pending:
-                    # the model update that fell due runs after the answer, in its own
-                    # thread beside the batch of the other sessions' decisions (not in
-                    # it), and its profile is committed then; the session's next
-                    # estimate is read after it
-                    t2 = time.perf_counter()
-                    await asyncio.to_thread(live.agent.run_pending_update)
-                    svc.update_ms.append((time.perf_counter() - t2) * 1000.0)
-                    await svc.commit(live, {"t_s": m.t_s})
+                svc.start_update(live)  # a model update due runs after the answer
         except WebSocketDisconnect:
             pass
         finally:
@@ -707,6 +730,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
             live.guide.event(ev.event, ev.t_s)
             live.unsaved.append(event_record(ev.event, ev.t_s))
             return False
+        await svc.await_update(live)  # the profile holds the last update too
         await svc.commit(live, {"t_s": ev.t_s}, ended=True)
         svc.live.pop(live.row_id, None)
         return True
