@@ -23,9 +23,6 @@ from pingnav.experiments.registry import (
     registered,
 )
 
-# on the contract once the formative analysis and the calibration are moved onto it
-PENDING = {"formative", "calibration"}
-
 
 def _load(path: Path) -> Any:
     return json.loads(path.read_text(encoding="utf-8"))
@@ -36,8 +33,7 @@ def test_every_entry_loads_a_frozen_config_and_a_run(name: str) -> None:
     e = get(name)
     assert e.name == name and e.summary and e.summary.endswith(".")
     module = importlib.import_module(e.module)
-    if name in PENDING and not (hasattr(module, e.config) and hasattr(module, e.run)):
-        pytest.xfail(f"{e.module} is not on the experiment contract yet")
+    assert hasattr(module, e.config) and hasattr(module, e.run), e.module
     config, run = e.load()
     assert dataclasses.is_dataclass(config) and config.__dataclass_params__.frozen  # type: ignore[attr-defined]
     params = run.__code__.co_varnames[: run.__code__.co_argcount + run.__code__.co_kwonlyargcount]
