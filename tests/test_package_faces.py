@@ -1,5 +1,5 @@
-"""The packages' faces: ``building``, ``mdp``, ``data``, ``dynamics`` and
-``personalization`` export their
+"""The packages' faces: ``building``, ``mdp``, ``data``, ``dynamics``,
+``personalization`` and ``experiments`` export their
 public names (``__all__``), each the very object of its submodule, and importing a
 package imports none of its submodules until a name is used."""
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-PACKAGES = ("building", "mdp", "data", "dynamics", "personalization")
+PACKAGES = ("building", "mdp", "data", "dynamics", "personalization", "experiments")
 
 
 def _typed_imports(pkg: str) -> dict[str, str]:
@@ -51,6 +51,7 @@ def test_importing_a_package_imports_none_of_its_submodules() -> None:
         "'pingnav.data',",
         "'pingnav.dynamics',",
         "'pingnav.errors',",
+        "'pingnav.experiments',",
         "'pingnav.mdp',",
         "'pingnav.personalization']",
     ]

@@ -55,7 +55,7 @@ def test_importing_the_registry_and_the_package_imports_no_experiment() -> None:
         "'pingnav.experiments.navigation') if m in sys.modules]\n"
         "print(heavy)\n"
         "assert e.PredictionConfig.__name__ == 'PredictionConfig'\n"
-        "assert sorted(e.__all__) == sorted(e._WHERE)\n"
+        "assert 'EXPERIMENTS' in e.__all__ and 'run_navigation' in e.__all__\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
