@@ -167,3 +167,15 @@ def test_reproduce_refuses_bad_output_and_unknown_stages(
         capsys, "reproduce", "--quick", "--out", str(tmp_path / "r"), "--stages", "nope"
     )
     assert code == 2 and "unknown stage(s) nope" in err and "Traceback" not in err
+
+
+def test_cohort_generate_explores_when_asked(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "explored"
+    code, _, err = run(capsys, "cohort", "generate", "--users", "1", "--explore", "--out", str(out))
+    assert code == 0, err
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["explore"] is not None and cfg["explore"]["p_early"] > 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["provenance"]["policy"] == "exploring"

@@ -41,10 +41,19 @@ def cohort() -> None:
     default=None,
     help="Times each user walks the route sequence (1, 2, 3, 1, 2); default 1.",
 )
-def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> None:
+@click.option(
+    "--explore/--no-explore",
+    default=False,
+    show_default=True,
+    help="Guide the walks by NavCog's rules explored around (words said early or late, "
+    "dropped, added at random: pingnav.planning.exploring's defaults), so that a model "
+    "can learn what an instruction does; default: NavCog's rules as they are.",
+)
+def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None, explore: bool) -> None:
     """Simulate the cohort: users from the study population walk the embedded building's
     routes (route1, route2, route3, then route1 and route2 again) under NavCog's rules
-    with the localizer in the loop; stored at 0.5 s (9 users: about 2.5 h, 18,600 samples).
+    (or, with --explore, the exploring guide around them) with the localizer in the loop;
+    stored at 0.5 s (9 users: about 2.5 h, 18,600 samples).
 
     Writes the dataset (OUT/manifest.json, samples.parquet, instructions.parquet) and
     OUT/metrics.json (n_users, n_walks, duration_s, n_samples,
@@ -61,6 +70,10 @@ def cohort_generate(out: Path, seed: int, n_users: int, repeats: int | None) -> 
     cfg = CohortConfig(seed=seed, n_users=n_users, guide_dog_users=1 if n_users >= 2 else 0)
     if repeats is not None:
         cfg = dataclasses.replace(cfg, repeats=repeats)
+    if explore:
+        from pingnav.planning.exploring import ExploreConfig
+
+        cfg = dataclasses.replace(cfg, explore=ExploreConfig())
     with tqdm(total=cfg.n_users * cfg.repeats * len(cfg.routes), unit="walk", disable=None) as bar:
 
         def tick(done: int, total: int) -> None:
