@@ -81,3 +81,25 @@ def test_bad_config() -> None:
         ExploreConfig(p_drop=1.5)
     with pytest.raises(ValueError, match="at most 1"):
         ExploreConfig(p_early=0.6, p_late=0.6)
+
+
+def test_models_learn_from_an_exploring_cohort_when_asked(monkeypatch: pytest.MonkeyPatch) -> None:
+    import pingnav.cache as cache
+    from pingnav.experiments.navigation import train_models
+
+    seen: list = []
+    real = cache.cached_cohort
+
+    def spy(cfg, *a, **k):  # type: ignore[no-untyped-def]
+        seen.append(cfg)
+        return real(cfg, *a, **k)
+
+    monkeypatch.setattr(cache, "cached_cohort", spy)
+    cfg = NavigationConfig(
+        policies=("mpc_agnostic",), cohort_users=1, model_updates=3, workers=1, cohort_explore=True
+    )
+    models = train_models(cfg)
+    assert "agnostic" in models
+    assert seen and seen[0].explore == ExploreConfig()  # recorded under the exploring guide
+    ds, _, _ = real(seen[0])
+    assert ds.provenance["policy"] == "exploring"

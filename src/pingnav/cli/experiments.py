@@ -418,6 +418,13 @@ def benchmark_prediction(
     help="Cohort users the models learn from.",
 )
 @click.option(
+    "--cohort-explore/--no-cohort-explore",
+    default=False,
+    show_default=True,
+    help="Train the models on a cohort recorded under the exploring guide (NavCog's rules "
+    "with words re-timed, dropped and added at random) instead of NavCog's rules.",
+)
+@click.option(
     "--workers", type=WORKERS, default=2, show_default=True, help="Walkers checked in parallel."
 )
 @click.option("--quick", is_flag=True, help="2 walkers, 1 word each, 3 users, 100 updates (tests).")
@@ -430,6 +437,7 @@ def benchmark_counterfactual(
     models: str,
     updates: int,
     users: int,
+    cohort_explore: bool,
     workers: int,
     quick: bool,
     runner_kind: str,
@@ -451,7 +459,10 @@ def benchmark_counterfactual(
         walkers, events, users, updates = 2, 1, 3, 100
     names = tuple(m.strip() for m in models.split(",") if m.strip())
     nav = NavigationConfig(
-        policies=("mpc_agnostic", "ping"), cohort_users=users, model_updates=updates
+        policies=("mpc_agnostic", "ping"),
+        cohort_users=users,
+        model_updates=updates,
+        cohort_explore=cohort_explore,
     )
     cfg = CounterfactualConfig(
         walkers=walkers, seed=seed, events_per_walk=events, models=names,
@@ -601,6 +612,13 @@ def experiment_adaptation(
     help="Leave out of the MPC's rollouts the weighted-experts members whose outputs, all "
     "together, move a normalized prediction by at most this much per step (0: all, exact).",
 )
+@click.option(
+    "--cohort-explore/--no-cohort-explore",
+    default=False,
+    show_default=True,
+    help="Train the models on a cohort recorded under the exploring guide (NavCog's rules "
+    "with words re-timed, dropped and added at random) instead of NavCog's rules.",
+)
 @route_options(routes=True)
 @click.option(
     "--batch/--no-batch",
@@ -620,6 +638,7 @@ def experiment_navigation(
     candidates: int,
     horizon: int,
     member_tolerance: float,
+    cohort_explore: bool,
     map_spec: str | None,
     start: str | None,
     goal: str | None,
@@ -653,6 +672,7 @@ def experiment_navigation(
         seed=seed,
         workers=workers,
         model_updates=updates,
+        cohort_explore=cohort_explore,
         mpc=mpc,
         batch=batch,
         map=map_spec,

@@ -96,6 +96,10 @@ class NavigationConfig:
     """Seed of the cohort the models learn from."""
     cohort_users: int = 9
     """Users of that cohort (the study's 9; fewer for quick runs)."""
+    cohort_explore: bool = False
+    """Record that cohort under the exploring guide (NavCog's rules with words re-timed,
+    dropped and added: :mod:`pingnav.planning.exploring`'s defaults), so that the models
+    see what other instructions do; False: under NavCog's rules, as the paper's study."""
     model_updates: int = 1500
     """SGD updates of the person-agnostic model and of each expert."""
     seed: int = 0
@@ -453,11 +457,17 @@ def train_models(
         return out
     if progress:
         progress("cohort")
+    explore = None
+    if cfg.cohort_explore:
+        from pingnav.planning.exploring import ExploreConfig
+
+        explore = ExploreConfig()
     ds, _, _ = cached_cohort(
         CohortConfig(
             seed=cfg.cohort_seed,
             n_users=cfg.cohort_users,
             guide_dog_users=1 if cfg.cohort_users >= 2 else 0,
+            explore=explore,
         )
     )
     plan = default_building()
