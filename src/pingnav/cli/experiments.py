@@ -28,6 +28,15 @@ from pingnav.cli.common import (
 )
 from pingnav.errors import PingnavError
 
+cohort_explore_option = click.option(
+    "--cohort-explore/--no-cohort-explore",
+    default=False,
+    show_default=True,
+    help="Train the models on a cohort recorded under the exploring guide (NavCog's rules "
+    "with words re-timed, dropped and added at random) instead of NavCog's rules.",
+)
+"""The models' cohort: NavCog's rules (the study's) or the exploring guide around them."""
+
 
 # ---------------------------------------------------------------------------- demo
 @cli.command()
@@ -417,13 +426,7 @@ def benchmark_prediction(
     show_default=True,
     help="Cohort users the models learn from.",
 )
-@click.option(
-    "--cohort-explore/--no-cohort-explore",
-    default=False,
-    show_default=True,
-    help="Train the models on a cohort recorded under the exploring guide (NavCog's rules "
-    "with words re-timed, dropped and added at random) instead of NavCog's rules.",
-)
+@cohort_explore_option
 @click.option(
     "--workers", type=WORKERS, default=2, show_default=True, help="Walkers checked in parallel."
 )
@@ -612,13 +615,7 @@ def experiment_adaptation(
     help="Leave out of the MPC's rollouts the weighted-experts members whose outputs, all "
     "together, move a normalized prediction by at most this much per step (0: all, exact).",
 )
-@click.option(
-    "--cohort-explore/--no-cohort-explore",
-    default=False,
-    show_default=True,
-    help="Train the models on a cohort recorded under the exploring guide (NavCog's rules "
-    "with words re-timed, dropped and added at random) instead of NavCog's rules.",
-)
+@cohort_explore_option
 @route_options(routes=True)
 @click.option(
     "--batch/--no-batch",
