@@ -185,17 +185,12 @@ class LSTMModel(DynamicsModel):
                     dim=1,
                 )
                 g = torch.mm(w, torch.from_numpy(xh))
-                # PyTorch's gate order: input, forget, cell, output
-                gi, gf, gc, go = g.split(hh, 0)
-                g[: 2 * hh].sigmoid_()
-                gc.tanh_()
-                go.sigmoid_()
-                c = torch.from_numpy(c_new[i])
-                torch.mul(gf, torch.from_numpy(c0t[i]), out=c)
-                c.addcmul_(gi, gc)
-                h = torch.from_numpy(h_new[i])
-                torch.tanh(c, out=h)
-                h.mul_(go)
+                lstm_cell(
+                    g.view(4, hh, b),
+                    torch.from_numpy(c0t[i]),
+                    torch.from_numpy(h_new[i]),
+                    torch.from_numpy(c_new[i]),
+                )
                 below = h_new[i]
             head = self.net.head
             y = torch.addmm(head.bias[:, None], head.weight, torch.from_numpy(below))  # 3 x B
@@ -339,6 +334,22 @@ def _sequences(data: TransitionSet, space: str) -> tuple[list[np.ndarray], list[
             xs.append(step_inputs(seg, space))
             ys.append(seg.steps(space)[1:].astype(np.float32))
     return xs, ys
+
+
+def lstm_cell(g4: torch.Tensor, c0: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> None:
+    """One LSTM cell step on pre-activation gates ``g4`` (``... x 4 x H x B``,
+    feature-major, PyTorch's gate order: input, forget, cell, output; overwritten) and the
+    previous cell state ``c0`` (``... x H x B``): the new cell state into ``c``, the new
+    hidden state into ``h``. The one cell of the LSTM's step, the weighted experts'
+    stacked step and the batched planner's executor."""
+    g4[..., :2, :, :].sigmoid_()
+    gi, gf, gc, go = g4.unbind(-3)
+    gc.tanh_()
+    go.sigmoid_()
+    torch.mul(gf, c0, out=c)
+    c.addcmul_(gi, gc)
+    torch.tanh(c, out=h)
+    h.mul_(go)
 
 
 def masked_mse(pred: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> torch.Tensor:

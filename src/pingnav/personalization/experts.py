@@ -12,7 +12,15 @@ import torch
 from torch import nn
 
 from pingnav.dynamics.base import DynamicsModel, State
-from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMNet, LSTMReparam, _chunks, masked_mse
+from pingnav.dynamics.lstm import (
+    LSTMConfig,
+    LSTMModel,
+    LSTMNet,
+    LSTMReparam,
+    _chunks,
+    lstm_cell,
+    masked_mse,
+)
 from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec, ModelError
 from pingnav.dynamics.transitions import TransitionSet
 from pingnav.personalization.base import (
@@ -418,17 +426,8 @@ class Experts(Scheme):
         with torch.inference_mode():
             g = torch.mm(st.w_in, torch.from_numpy(x1)).view(n, 4 * hh, b)
             g.baddbmm_(st.w_hh, torch.from_numpy(h0))
-            g4 = g.view(n, 4, hh, b)
-            g4[:, :2].sigmoid_()
-            gi, gf, gc, go = g4.unbind(1)  # PyTorch's gate order: input, forget, cell, output
-            gc.tanh_()
-            go.sigmoid_()
-            c = torch.from_numpy(c_new)
-            torch.mul(gf, torch.from_numpy(c0), out=c)
-            c.addcmul_(gi, gc)
             h = torch.from_numpy(h_new)
-            torch.tanh(c, out=h)
-            h.mul_(go)
+            lstm_cell(g.view(n, 4, hh, b), torch.from_numpy(c0), h, torch.from_numpy(c_new))
             y = torch.addmm(st.b_out, st.w_out, h.view(n * hh, b))  # 3 x B, normalized
         hs = h_new.transpose(0, 2, 1)[:, :, None]  # n x B x 1 x H views
         cs = c_new.transpose(0, 2, 1)[:, :, None]

@@ -48,6 +48,7 @@ import numpy as np
 import torch
 
 from pingnav.dynamics.base import DynamicsModel, State, take_state
+from pingnav.dynamics.lstm import lstm_cell
 from pingnav.dynamics.rollout import (
     Cursor,
     History,
@@ -442,7 +443,7 @@ def _experts_steps(reqs: list[StepRequest]) -> list[tuple[np.ndarray, State]]:
                     g[m, :, lo : lo + b] = part
                     lo += b
             g4 = g.view(n, 4, hh, total)
-            _cell(g4, tc, torch.from_numpy(h_new), torch.from_numpy(c_new))
+            lstm_cell(g4, tc, torch.from_numpy(h_new), torch.from_numpy(c_new))
         flat = torch.from_numpy(h_new).view(n * hh, total)
         lo = 0
         for r, b in zip(reqs, sizes, strict=True):
@@ -480,19 +481,6 @@ def _sparse_pays(reqs: list[StepRequest], sizes: list[int]) -> bool:
         for s, b in zip(stacks, sizes, strict=True)
     )
     return kept <= SPARSE_SHARE * n * sum(sizes)
-
-
-def _cell(g4: torch.Tensor, c0: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> None:
-    """The LSTM cell on gates ``g4`` (``... x 4 x H x B``, pre-activation, overwritten):
-    the new cell state into ``c`` and the hidden one into ``h`` (``... x H x B``)."""
-    g4[..., :2, :, :].sigmoid_()
-    gi, gf, gc, go = g4.unbind(-3)  # PyTorch's gate order: input, forget, cell, output
-    gc.tanh_()
-    go.sigmoid_()
-    torch.mul(gf, c0, out=c)
-    c.addcmul_(gi, gc)
-    torch.tanh(c, out=h)
-    h.mul_(go)
 
 
 def _sparse_gates(
@@ -551,7 +539,7 @@ def _sparse_gates(
     c0 = torch.cat([tc[j][:, cols] for j, cols in parts], dim=1)
     h = torch.empty((hh, g4.shape[2]))
     c = torch.empty((hh, g4.shape[2]))
-    _cell(g4, c0, h, c)
+    lstm_cell(g4, c0, h, c)
     lo = 0
     for (j, cols), w in zip(parts, widths, strict=True):
         h_new[j][:, cols] = h[:, lo : lo + w]
