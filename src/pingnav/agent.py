@@ -60,6 +60,9 @@ from pingnav.planning.navcog import NavCogPolicy
 
 MODES = ("navcog", "mpc", "ping")
 
+Logged = tuple[tuple[float, float, float, int], int]
+"""A logged estimate (x, y, heading [rad], floor) and the vocabulary index said at it."""
+
 
 @dataclass(frozen=True)
 class AgentConfig:
@@ -148,13 +151,12 @@ class PINGAgent:
         self._t_next = 0.0
         self._poses: deque[tuple[float, float, float, int]] = deque(maxlen=4096)
         self._acts: deque[int] = deque(maxlen=4096)
-        self._since_update: list[tuple[tuple[float, float, float, int], int]] = []
+        self._since_update: list[Logged] = []
         self._t_walk = 0.0
         self._planner: MPCPlanner | None = None
         self._pending: tuple[Instruction, float] | None = None
-        self._update_due: tuple[list[tuple[tuple[float, float, float, int], int]], float] | None = (
-            None  # the logged estimates of an update due, and the walking time it fell due at
-        )
+        # the logged estimates of an update due, and the walking time it fell due at
+        self._update_due: tuple[list[Logged], float] | None = None
         self._replay: list[Instruction] | None = None
         if self.model is not None and self.config.mode != "navcog":
             dur = np.array(
@@ -292,9 +294,7 @@ class PINGAgent:
                 self.run_pending_update()
         return idx
 
-    def _update_model(
-        self, logged: list[tuple[tuple[float, float, float, int], int]], t_walk_s: float
-    ) -> None:
+    def _update_model(self, logged: list[Logged], t_walk_s: float) -> None:
         assert self.model is not None
         runs = _same_floor_runs(logged)
         segs = []
@@ -433,9 +433,9 @@ def _first_spoken(out: list[Instruction]) -> Instruction | None:
 
 
 def _same_floor_runs(
-    logged: list[tuple[tuple[float, float, float, int], int]],
-) -> list[list[tuple[tuple[float, float, float, int], int]]]:
-    runs: list[list[tuple[tuple[float, float, float, int], int]]] = []
+    logged: list[Logged],
+) -> list[list[Logged]]:
+    runs: list[list[Logged]] = []
     for q in logged:
         if runs and runs[-1][-1][0][3] == q[0][3]:
             runs[-1].append(q)
