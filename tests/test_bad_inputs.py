@@ -89,6 +89,10 @@ BAD_NUMBERS = [
         for opt in ("--trials", "--updates", "--candidates", "--horizon")
         for v in ("0", "-1")
     ],
+    *[
+        ("navigation", "--member-tolerance", v, "'--member-tolerance'")
+        for v in ("-1", "nan", "inf", "1e9", "x")
+    ],
     ("sweep-pred", "--updates", "0", "'--updates'"),
     ("sweep-pred", "--folds", "-1", "'--folds'"),
     ("sweep-nav", "--trials", "-1", "'--trials'"),

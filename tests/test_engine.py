@@ -154,8 +154,11 @@ def test_members_of_negligible_weight_are_left_out_within_their_bound(
         assert np.allclose(rb[0], y_b, atol=1e-5) and np.allclose(rb2[0], y_b, atol=1e-5)
     assert left_out == list(range(1, n))
     assert sparse and len(sparse) < len(left_out)  # both ways of stepping were served
-    with pytest.raises(ValueError, match="member_tolerance"):
-        prepare(a, member_tolerance=-1.0)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="member_tolerance"):
+            prepare(a, member_tolerance=bad)
+        with pytest.raises(ValueError, match="member_tolerance"):
+            MPCConfig(member_tolerance=bad)
 
 
 @pytest.mark.parametrize("which", ["agnostic", "experts"])

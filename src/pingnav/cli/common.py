@@ -24,12 +24,15 @@ def count(most: int) -> click.IntRange:
 
 
 class Finite(click.ParamType):
-    """A finite float in (lo, hi] (or (lo, hi) with ``max_open``): NaN and inf refused."""
+    """A finite float in (lo, hi] (or (lo, hi) with ``max_open``, [lo, hi] with
+    ``min_closed``): NaN and inf refused."""
 
     name = "float"
 
-    def __init__(self, lo: float, hi: float, *, max_open: bool = False) -> None:
-        self.lo, self.hi, self.max_open = lo, hi, max_open
+    def __init__(
+        self, lo: float, hi: float, *, max_open: bool = False, min_closed: bool = False
+    ) -> None:
+        self.lo, self.hi, self.max_open, self.min_closed = lo, hi, max_open, min_closed
 
     def convert(self, value: Any, param: Any, ctx: Any) -> float:
         import math
@@ -39,9 +42,13 @@ class Finite(click.ParamType):
         except (TypeError, ValueError):
             self.fail(f"{value!r} is not a number", param, ctx)
         close = ")" if self.max_open else "]"
-        ok = math.isfinite(v) and v > self.lo and (v < self.hi if self.max_open else v <= self.hi)
+        opening = "[" if self.min_closed else "("
+        above = v >= self.lo if self.min_closed else v > self.lo
+        ok = math.isfinite(v) and above and (v < self.hi if self.max_open else v <= self.hi)
         if not ok:
-            self.fail(f"{value} is not in the range ({self.lo:g}, {self.hi:g}{close}", param, ctx)
+            self.fail(
+                f"{value} is not in the range {opening}{self.lo:g}, {self.hi:g}{close}", param, ctx
+            )
         return v
 
 

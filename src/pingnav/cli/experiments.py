@@ -609,7 +609,7 @@ def experiment_adaptation(
 )
 @click.option(
     "--member-tolerance",
-    type=click.FloatRange(min=0.0),
+    type=Finite(0.0, 1000.0, min_closed=True),
     default=0.0,
     show_default=True,
     help="Leave out of the MPC's rollouts the weighted-experts members whose outputs, all "

@@ -40,6 +40,7 @@ shared prefixes: candidates that agree on their first ``j`` instructions share t
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -122,8 +123,8 @@ class _ExpertsStack:
 def prepare(model: DynamicsModel, *, member_tolerance: float = 0.0) -> StepHandle:
     """The handle of ``model`` for batched steps (see the module docstring; a
     ``member_tolerance`` > 0 leaves out weighted-experts members of negligible weight)."""
-    if member_tolerance < 0:
-        raise ValueError(f"member_tolerance must be >= 0, not {member_tolerance}")
+    if not (math.isfinite(member_tolerance) and member_tolerance >= 0):
+        raise ValueError(f"member_tolerance must be finite and >= 0, not {member_tolerance}")
     stack = _experts_stack(model)
     if stack is not None and member_tolerance > 0:
         stack = _without_negligible(stack, member_tolerance)

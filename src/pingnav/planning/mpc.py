@@ -35,6 +35,7 @@ surroundings come in as functions.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -100,8 +101,10 @@ class MPCConfig:
             raise ValueError(f"sampling must be 'perturb' or 'uniform', not {self.sampling!r}")
         if self.max_shift_steps < 0 or not (0 <= self.p_drop <= 1 and 0 <= self.p_extra <= 1):
             raise ValueError("max_shift_steps must be >= 0 and p_drop, p_extra in [0, 1]")
-        if self.member_tolerance < 0:
-            raise ValueError("member_tolerance must be >= 0")
+        if not (math.isfinite(self.member_tolerance) and self.member_tolerance >= 0):
+            raise ValueError(
+                f"member_tolerance must be finite and >= 0, not {self.member_tolerance}"
+            )
 
 
 @dataclass
