@@ -86,6 +86,19 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
         {"agnostic_member": True, "combiner_start": "agnostic", "adapt_iters": 0},
     ),
 }
+_W: dict[str, Any] = {**_B, "expert_init": "agnostic"}
+VARIANTS["wx_bayes3000"] = ("experts", _W)
+VARIANTS["wx_agn_0"] = ("experts", {**_W, "adapt_iters": 0, "combiner_rule": "bayes"})
+for _s in (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0):
+    for _p in (0.5, 0.65, 0.8, 0.9, 0.95):
+        VARIANTS[f"wx_roll{_s:g}_{_p:g}"] = (
+            "experts",
+            {**_W, "combiner_rule": "rollout", "rollout_sigma_m": _s, "rollout_prior": _p},
+        )
+        VARIANTS[f"ex_roll{_s:g}_{_p:g}"] = (
+            "experts",
+            {**_B, "combiner_rule": "rollout", "rollout_sigma_m": _s, "rollout_prior": _p},
+        )
 _FORMS = {"bayes": "full", "diag": "diagonal", "speed": "speed"}
 for _form, _p in ((f, p) for f in _FORMS for p in (10, 30, 100, 300, 1000, 3000)):
     _cfg = {**_B, "combiner_form": _FORMS[_form], "prior_steps": float(_p)}
@@ -122,6 +135,14 @@ class Members:
         seed = int(np.random.SeedSequence([0, 10_000 + i, 3]).generate_state(1)[0] & 0x7FFFFFFF)
         return self._cached(f"expert_{u}", lambda: train_expert(self.v.of_users([u]), BASE, seed))
 
+    def warm_expert(self, i: int, o: str, u: str, cfg: SchemeConfig) -> LSTMModel:
+        """Earlier user ``o``'s expert in new user ``u``'s fold: the fold's agnostic
+        member fine-tuned on ``o``'s data (``expert_init="agnostic"``)."""
+        seed = int(np.random.SeedSequence([0, 10_000 + i, 3]).generate_state(1)[0] & 0x7FFFFFFF)
+        key = f"warm{cfg.expert_warm_updates}x{cfg.expert_warm_lr:g}_{u}_{o}"
+        base = self.agnostic(u)
+        return self._cached(key, lambda: train_expert(self.v.of_users([o]), cfg, seed, base))
+
     def prior(self, u: str) -> TransitionSet:
         return self.v.of_users([w for w in self.v.users if w != u])
 
@@ -146,7 +167,10 @@ def build(name: str, cfg: SchemeConfig, u: str, mem: Members) -> Scheme:
     if isinstance(sc, Experts):
         others = [w for w in mem.v.users if w != u]
         idx = {w: i for i, w in enumerate(mem.v.users)}
-        ex = [mem.expert(idx[w], w) for w in others]
+        if cfg.expert_init == "agnostic":
+            ex = [mem.warm_expert(idx[w], w, u, cfg) for w in others]
+        else:
+            ex = [mem.expert(idx[w], w) for w in others]
         names = list(others)
         if cfg.agnostic_member:
             ex.append(mem.agnostic(u))

@@ -657,9 +657,12 @@ def test_deferred_updates_decide_as_immediate_ones(cohort: tuple[FloorPlan, Tran
             (d["t_s"], d["action"], d["return"]) for d in now.decisions
         ]
         keys = ("t_walk_s", "accepted", "loss_before", "loss_after")
-        assert [[u[k] for k in keys] for u in agent.updates] == [
-            [u[k] for k in keys] for u in now.updates
-        ]
+        ran = [[u[k] for k in keys] for u in agent.updates]
+        assert ran == [[u[k] for k in keys] for u in now.updates][: len(ran)]
+        # (an update that fell due after the walk's last decision is still pending)
+        assert len(ran) + int(agent.update_pending) == len(now.updates)
+        if agent.update_pending:
+            assert agent is late  # the caller that runs them leaves none
 
 
 def test_agent_modes_need_the_right_model(tiny_model: DynamicsModel) -> None:

@@ -24,9 +24,10 @@ import torch
 from pingnav.data.schema import Dataset, UserInfo, Walk, instructions_frame, samples_frame
 from pingnav.dynamics.base import DynamicsModel, load_model, save_model
 from pingnav.dynamics.contract import check_model, make_inputs
-from pingnav.dynamics.evaluate import make_windows, window_errors
+from pingnav.dynamics.evaluate import make_windows, predict_windows, window_errors
 from pingnav.dynamics.lstm import LSTMModel
-from pingnav.dynamics.spec import FeatureSpec, ModelError
+from pingnav.dynamics.rollout import free_run_sq_error, sequence_windows
+from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec, ModelError
 from pingnav.dynamics.transitions import Segment, TransitionSet, build_transitions, slice_segment
 from pingnav.experiments.adaptation import stream_batches
 from pingnav.mdp.reparam import wrap
@@ -39,11 +40,14 @@ from pingnav.personalization.schemes import (
     Scheme,
     SchemeConfig,
     bayes_linear_update,
+    expert_plan,
     hold_out,
     make_scheme,
     segment_batch,
     train_agnostic,
     train_expert,
+    train_experts,
+    train_member,
 )
 
 DT = 0.5
@@ -688,11 +692,11 @@ def _held_back_loss(sc: Scheme, batch: Batch) -> float:
         return float(sc._loss(tx, ty, hold_out(tm, sc.config.holdout_frac)[1]))
 
 
-def _mixed_batches() -> list[Batch]:
-    """Batches of a new walker D (between A and C), and batches whose held-back end is
+def _mixed_batches(new: str = "D", rate: float = 0.15, other: str = "B") -> list[Batch]:
+    """Batches of a new walker (D, between A and C), and batches whose held-back end is
     another walker (B)."""
-    b = [segment_batch(x) for x in stream(turning("D", 0.15, 4, 61, seed=31))]
-    a = segment_batch(stream(turning("B", RATES["B"], 1, 61, seed=32))[0])
+    b = [segment_batch(x) for x in stream(turning(new, rate, 4, 61, seed=31))]
+    a = segment_batch(stream(turning(other, RATES[other], 1, 61, seed=32))[0])
     mixed = [
         (np.concatenate([x[:48], xa[48:]]), np.concatenate([y[:48], ya[48:]]))
         for (x, y), (xa, ya) in zip(b[0], a, strict=False)
@@ -700,7 +704,9 @@ def _mixed_batches() -> list[Batch]:
     return [b[0], mixed, b[1], mixed, b[2], b[3]]
 
 
-@pytest.mark.parametrize("kind", ["experts_bayes", "experts_diagonal", "experts_sgd", "finetune"])
+@pytest.mark.parametrize(
+    "kind", ["experts_bayes", "experts_diagonal", "experts_sgd", "experts_rollout", "finetune"]
+)
 def test_an_update_never_raises_the_held_back_loss_it_was_checked_against(
     kind: str,
     prior: TransitionSet,
@@ -713,12 +719,15 @@ def test_an_update_never_raises_the_held_back_loss_it_was_checked_against(
         sc.set_units(prior)
         sc.load_arrays(pretrained["finetune"].arrays())
     else:
-        rule = "sgd" if kind == "experts_sgd" else "bayes"
+        rule = {"experts_sgd": "sgd", "experts_rollout": "rollout"}.get(kind, "bayes")
         form = "diagonal" if kind == "experts_diagonal" else "full"
         cfg = replace(BAYES, combiner_rule=rule, combiner_form=form)
         sc = with_agnostic("experts", prior, experts, agnostic, cfg)
     accepted = 0
-    for batch in _mixed_batches():
+    # the free-run rule moves between members: its new walker is one of them (A), since
+    # towards none of them (D) every move is rightly held back
+    mixed = _mixed_batches("A", RATES["A"], "B") if kind == "experts_rollout" else _mixed_batches()
+    for batch in mixed:
         before = _held_back_loss(sc, batch)
         w_before = weights_of(sc)
         rep = sc.update(batch)
@@ -765,3 +774,128 @@ def test_bad_rule_settings_are_one_clear_error() -> None:
         SchemeConfig(combiner_start="best")
     with pytest.raises(ModelError, match="holdout_frac"):
         SchemeConfig(holdout_frac=1.0)
+
+
+# ---------------------------------------------------------------------------- 7. experts
+# fine-tuned from the person-agnostic member, and the free-run combiner (issue 18)
+ROLL = replace(BAYES, combiner_rule="rollout", rollout_sigma_m=1.0, rollout_prior=0.8)
+"""The free-run combiner: each member weighed by its free runs' errors on the batches."""
+WARM = replace(EXPERT, agnostic_member=True, expert_init="agnostic", expert_warm_updates=150)
+"""Experts that start from the person-agnostic member."""
+
+
+def test_free_run_errors_are_those_of_the_rollout_module(experts: list[LSTMModel]) -> None:
+    # without surroundings, the free run of sequence windows is the rollout of the
+    # windows the evaluation makes (history of 11 poses = 10 teacher-forced inputs)
+    data = TransitionSet(
+        NONE,
+        [*turning("A", 0.2, 1, 70, seed=50).segments, *swaying("S", 1, 70, seed=51).segments],
+        "true",
+        "synthetic",
+    )
+    m = experts[0]
+    win = sequence_windows(segment_batch(list(data)), 10, 20, 5)
+    assert win is not None
+    ours = free_run_sq_error(m, *win, 10)
+    w = make_windows(data, 11, 20, 5)
+    pred = predict_windows(m, w)
+    ref = ((pred[:, 1:, :2] - w.truth[:, 1:, :2]) ** 2).sum(axis=2).mean(axis=1)
+    assert len(ours) == len(ref) > 10 and ref.max() > 0.01
+    assert np.allclose(ours, ref, rtol=1e-3, atol=1e-5)
+    assert sequence_windows(segment_batch(list(data)), 10, 200, 5) is None  # none that long
+
+
+def test_experts_can_start_from_the_agnostic_member(prior: TransitionSet) -> None:
+    models, names = train_experts(prior, WARM)
+    assert names == [*USERS, AGNOSTIC]
+    agn = train_agnostic(prior, WARM)
+    assert all(
+        np.array_equal(a, b)
+        for a, b in zip(predictions(models[-1], prior), predictions(agn, prior), strict=True)
+    )
+    again, _ = train_experts(prior, WARM)  # deterministic
+    for a, b in zip(models, again, strict=True):
+        assert same(weights_of_model(a), weights_of_model(b))
+    for i, u in enumerate(USERS):
+        held = turning(u, RATES[u], 2, 60, seed=70 + i)
+        own, base = models[i].one_step_mse(held), agn.one_step_mse(held)
+        assert np.array_equal(models[i].out_std, agn.out_std)  # the member's units kept
+        assert own < base, (u, own, base)  # it learned its user from the agnostic start
+    with pytest.raises(ModelError, match="starts from the person-agnostic member"):
+        train_member(prior, WARM, expert_plan(prior, WARM)[0])
+
+
+def weights_of_model(m: LSTMModel) -> dict[str, np.ndarray]:
+    return {k: v.detach().numpy().copy() for k, v in m.net.state_dict().items()}
+
+
+def test_the_free_run_combiner_turns_to_the_member_whose_free_runs_are_best(
+    prior: TransitionSet, experts: list[LSTMModel]
+) -> None:
+    # the prior favours a wrong member (A's expert in the agnostic member's place): the
+    # free runs of B's walks must move the weight to B's own expert
+    cfg = replace(ROLL, holdout_frac=0.0)
+    sc = with_agnostic("experts", prior, experts, experts[0], cfg)
+    w0 = sc.weights() * STEP_SIZE
+    assert w0[3] == pytest.approx(0.8) and w0[:3] == pytest.approx([0.2 / 4] * 3)
+    test = turning("B", RATES["B"], 2, 60, seed=81)
+    windows = make_windows(test, 10, 40, 5)
+    before = float(window_errors(sc, windows).epe_m.mean())
+    batches = stream(turning("B", RATES["B"], 3, 61, seed=80))
+    frozen = np.zeros(4)  # the frozen members' free-run errors, batch by batch
+    for batch in batches:
+        seqs = segment_batch(batch)
+        win = sequence_windows(seqs, 10, 40, 2)
+        assert win is not None
+        frozen += [free_run_sq_error(m, *win, 10).sum() for m in [*experts, experts[0]]]
+        assert sc.update(seqs).accepted
+    loss = sc.rollout_loss
+    assert loss is not None and np.allclose(loss[:4], frozen, rtol=1e-5)
+    prior_w = np.array([0.05, 0.05, 0.05, 0.8, 0.05])
+    logit = np.log(prior_w) - loss / (2 * cfg.rollout_sigma_m**2)
+    expect = np.exp(logit - logit.max()) / np.exp(logit - logit.max()).sum()
+    w = sc.weights() * STEP_SIZE
+    assert np.allclose(w, expect, atol=1e-6)
+    assert int(np.argmax(w)) == 1 and w[1] > 0.9, w  # B's own expert
+    after = float(window_errors(sc, windows).epe_m.mean())
+    b_alone = float(window_errors(experts[1], windows).epe_m.mean())
+    assert after < 0.5 * before and after <= 1.1 * b_alone + 1e-3
+
+
+def test_the_free_run_rule_is_deterministic_and_survives_save_load(
+    prior: TransitionSet,
+    experts: list[LSTMModel],
+    agnostic: LSTMModel,
+    sway_adapt: list[list[Segment]],
+    sway_test: TransitionSet,
+    tmp_path: Path,
+) -> None:
+    a, b = (with_agnostic("experts", prior, experts, agnostic, ROLL) for _ in range(2))
+    for batch in sway_adapt[:2]:
+        ra, rb = a.update(segment_batch(batch)), b.update(segment_batch(batch))
+        assert ra.accepted == rb.accepted
+    assert a.rollout_loss is not None and b.rollout_loss is not None
+    assert same(weights_of(a), weights_of(b)) and np.array_equal(a.rollout_loss, b.rollout_loss)
+    back = load_model(save_model(a, tmp_path / "roll.npz"), expect_spec=NONE)
+    assert isinstance(back, Experts) and back.rollout_loss is not None
+    assert np.array_equal(back.rollout_loss, a.rollout_loss)
+    nxt = segment_batch(sway_adapt[2])
+    a.update(nxt)
+    back.update(nxt)
+    assert same(weights_of(back), weights_of(a))
+    assert back.one_step_mse(sway_test) == a.one_step_mse(sway_test)
+
+
+def test_bad_warm_and_free_run_settings_are_one_clear_error() -> None:
+    with pytest.raises(ModelError, match="unknown expert start 'random'"):
+        SchemeConfig(expert_init="random")
+    for bad in (
+        {"rollout_prior": 1.0},
+        {"rollout_prior": math.nan},
+        {"rollout_sigma_m": 0.0},
+        {"rollout_horizon_s": -1.0},
+    ):
+        with pytest.raises(ModelError, match="rollout_prior in"):
+            SchemeConfig(**bad)  # type: ignore[arg-type]
+    with pytest.raises(ModelError, match="expert_warm_updates"):
+        SchemeConfig(expert_warm_updates=0)

@@ -263,3 +263,51 @@ def _last_direction(pose: np.ndarray, beta0: np.ndarray) -> np.ndarray:
     for k in range(ang.shape[1]):
         out = np.where(moving[:, k], ang[:, k], out)
     return out
+
+
+def sequence_windows(
+    seqs: list[tuple[np.ndarray, np.ndarray]], warm_steps: int, horizon_steps: int, stride: int
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The windows of teacher-forced sequences (inputs ``T x D``, targets ``T x 3``) with
+    ``warm_steps`` inputs to warm up on and ``horizon_steps`` steps to predict, one every
+    ``stride`` steps: inputs ``B x (W+N) x D`` and targets ``B x N x 3`` (of the predicted
+    steps); None when no sequence is long enough."""
+    xs, ys = [], []
+    w, n = int(warm_steps), int(horizon_steps)
+    for x, y in seqs:
+        for s in range(w, len(x) - n + 1, max(1, int(stride))):
+            xs.append(x[s - w : s + n])
+            ys.append(y[s : s + n])
+    if not xs:
+        return None
+    return np.stack(xs).astype(np.float32), np.stack(ys).astype(np.float32)
+
+
+def free_run_sq_error(
+    model: DynamicsModel, inputs: np.ndarray, targets: np.ndarray, warm_steps: int
+) -> np.ndarray:
+    """Per window (:func:`sequence_windows`), the mean squared position error [m^2] of the
+    model's free run against the true steps: warmed up teacher-forced on the first
+    ``warm_steps`` inputs, then fed its own predictions (the first free step reads the
+    true last step, as :func:`rollout_from`) with the windows' own instructions and
+    surroundings (held as observed: sequences carry no map), both step sequences
+    integrated from one pose."""
+    b, total, _ = inputs.shape
+    n = total - warm_steps
+    st = model.initial_state(b)
+    for j in range(warm_steps):
+        _, st = model.step(inputs[:, j], st)
+    prev = inputs[:, warm_steps, :STEP_SIZE]
+    z = np.zeros(b)
+    px = py = pa = pb = z
+    tx = ty = ta = tb = z
+    err = np.zeros(b)
+    for j in range(n):
+        inp = inputs[:, warm_steps + j].copy()
+        inp[:, :STEP_SIZE] = prev
+        out, st = model.step(inp, st)
+        px, py, pa, pb = integrate_step(model, out, px, py, pa, pb)
+        tx, ty, ta, tb = integrate_step(model, targets[:, j], tx, ty, ta, tb)
+        err += (px - tx) ** 2 + (py - ty) ** 2
+        prev = out
+    return err / max(n, 1)

@@ -229,7 +229,7 @@ def _scheme_for(task: AdaptTask, name: str) -> tuple[Scheme, dict[str, Any]]:
     sc = make_scheme(name, task.prior.spec, sc_cfg)
     if isinstance(sc, Experts):
         t0 = time.perf_counter()
-        if task.experts is None:  # more earlier users than experts: cluster them
+        if task.experts is None:  # clusters, or experts that start from the fold's agnostic
             task.experts, task.expert_names = train_experts(task.prior, sc_cfg)
         elif sc_cfg.agnostic_member and AGNOSTIC not in (task.expert_names or []):
             # the pool holds person-specific experts only: the fold's own agnostic member
@@ -375,7 +375,11 @@ def run_adaptation(
             max(1, round(min(cfg.horizons_s) / ts.spec.dt_s)),
         )
     runner = runner or LocalRunner(cfg.workers)
-    per_user_experts = len(users) - 1 <= cfg.scheme.max_experts
+    # experts trained from a random start are shared by every fold in which their user
+    # is an earlier user; those fine-tuned from a fold's person-agnostic member are not
+    per_user_experts = (
+        len(users) - 1 <= cfg.scheme.max_experts and cfg.scheme.expert_init == "scratch"
+    )
     pool: dict[str, LSTMModel] = {}
     if per_user_experts and any(s.startswith("experts") for s in cfg.schemes):
         pool = expert_pool(

@@ -414,6 +414,8 @@ class TrainJob:
     seed: int
     model_updates: int
     member: Any = None
+    agnostic: Any = None
+    """The trained person-agnostic member, for experts that start from it."""
 
 
 def train_job(job: TrainJob) -> Any:
@@ -422,7 +424,7 @@ def train_job(job: TrainJob) -> Any:
     from pingnav.personalization.schemes import train_member
 
     if job.member is not None:  # as train_experts trains it
-        return train_member(job.ts, job.config, job.member)
+        return train_member(job.ts, job.config, job.member, job.agnostic)
     m = make_model(
         "lstm_reparam",
         job.ts.spec,
@@ -479,12 +481,27 @@ def train_models(
     if "mpc_agnostic" in needs:
         jobs.append(TrainJob("agnostic", ts, sc_cfg, cfg.seed, cfg.model_updates))
     members = expert_plan(ts, sc_cfg) if "ping" in needs else []
-    jobs += [TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m) for m in members]
+    # experts that start from the person-agnostic member train after it, in a second round
+    later = sc_cfg.expert_init == "agnostic"
+    first = [m for m in members if m.agnostic or not later]
+    jobs += [TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m) for m in first]
     if progress:
         progress("models")
     runner = runner or LocalRunner(cfg.workers)
     trained = runner.map(train_job, jobs)
     by = dict(zip([j.name for j in jobs], trained, strict=True))
+    if later and members:
+        agn = next((by[m.name] for m in members if m.agnostic), None)
+        if agn is None:  # experts start from an agnostic model that is no member
+            from pingnav.personalization.schemes import train_agnostic
+
+            agn = train_agnostic(ts, sc_cfg)
+        second = [
+            TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m, agn)
+            for m in members
+            if not m.agnostic
+        ]
+        by.update(zip([j.name for j in second], runner.map(train_job, second), strict=True))
     if "mpc_agnostic" in needs:
         out["agnostic"] = by["agnostic"]
     if "ping" in needs:

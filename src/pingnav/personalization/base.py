@@ -33,7 +33,7 @@ from pingnav.dynamics.transitions import Segment, TransitionSet, step_inputs
 SCHEME_NAMES = ("scratch", "finetune", "finetune_mh", "experts", "experts_ns")
 """The personalization schemes, by the names used in options and outputs."""
 
-COMBINER_RULES = ("sgd", "bayes")
+COMBINER_RULES = ("sgd", "bayes", "rollout")
 """How an update of the weighted experts changes the combiner (``SchemeConfig``)."""
 COMBINER_STARTS = ("mean", "agnostic")
 """Where the weighted experts' combiner starts (``SchemeConfig``)."""
@@ -71,16 +71,42 @@ class SchemeConfig:
     """Share of each batch's steps (its last ones, in walking order) held back from the
     update to check it: an update that raises the one-step loss on them is undone
     (0: no check)."""
-    finetune_iters: int | None = None
+    finetune_iters: int | None = 1
     """SGD iterations per update of ``finetune`` and ``finetune_mh`` (None:
-    ``adapt_iters``); tuned on validation walks as carefully as the experts' rule."""
-    finetune_lr: float | None = None
+    ``adapt_iters``); tuned on validation walks as carefully as the experts' rule
+    (docs/personalization.md: 1 x 0.0003; the paper's rate drifts on real walkers)."""
+    finetune_lr: float | None = 0.0003
     """Learning rate of ``finetune`` and ``finetune_mh`` (None: ``adapt_lr``)."""
-    combiner_rule: str = "bayes"
+    combiner_rule: str = "rollout"
     """How an update changes the experts' combiner: ``sgd`` (the paper's Alg. 2: SGD on
-    the MSE with the new-user model) or ``bayes`` (the posterior mean of a Bayesian
+    the MSE with the new-user model), ``bayes`` (the posterior mean of a Bayesian
     linear regression of the targets on the members' outputs, with a Gaussian prior at
-    the combiner's start: a closed form, the new-user model then learns its own MSE)."""
+    the combiner's start: a closed form, the new-user model then learns its own MSE) or
+    ``rollout`` (each member, the new-user model too, weighed by the position errors of
+    its free runs over the batches so far, scored before it learns from each batch: a
+    convex mix, ``softmax(log prior - errors / (2 rollout_sigma_m^2))``; the new-user
+    model learns its own MSE). ``rollout`` starts on the prior mix, not on
+    ``combiner_start``."""
+    rollout_sigma_m: float = 4.0
+    """``rollout``: the scale [m] of the members' free-run position errors in their
+    weights, ``softmax(log prior - sum of mean squared errors / (2 sigma^2))``: the
+    smaller, the faster the weights follow the errors."""
+    rollout_prior: float = 0.8
+    """``rollout``: the prior weight of the person-agnostic member (the other members
+    share the rest equally; all equal without one)."""
+    rollout_warm_s: float = 5.0
+    """``rollout``: the teacher-forced warm-up of each free-run window [s]."""
+    rollout_horizon_s: float = 20.0
+    """``rollout``: the free run of each window [s] (windows start every second)."""
+    expert_init: str = "agnostic"
+    """How a person-specific expert is trained: ``scratch`` (the paper: from a random
+    start on its users' data alone) or ``agnostic`` (the person-agnostic member
+    fine-tuned on its users' data, ``expert_warm_updates`` x ``expert_warm_lr``)."""
+    expert_warm_updates: int = 300
+    """``expert_init="agnostic"``: SGD updates of an expert's fine-tuning (at most
+    ``expert_updates``, which trained the member it starts from)."""
+    expert_warm_lr: float = 0.01
+    """``expert_init="agnostic"``: the learning rate of an expert's fine-tuning."""
     combiner_form: str = "full"
     """``bayes``: which weights of the combiner an update changes: ``full`` (every output
     from every member's 3 outputs, and a bias) or ``diagonal`` (each output from the same
@@ -114,10 +140,30 @@ class SchemeConfig:
             )
         if not (0.0 <= self.holdout_frac < 1.0 and self.prior_steps > 0):
             raise ModelError("holdout_frac must be in [0, 1) and prior_steps positive")
+        if self.expert_init not in ("scratch", "agnostic"):
+            raise ModelError(f"unknown expert start {self.expert_init!r}; known: scratch, agnostic")
+        if not (self.expert_warm_updates >= 1 and self.expert_warm_lr > 0):
+            raise ModelError("expert_warm_updates must be at least 1 and expert_warm_lr positive")
+        if not (
+            self.rollout_sigma_m > 0
+            and 0.0 < self.rollout_prior < 1.0
+            and self.rollout_warm_s > 0
+            and self.rollout_horizon_s > 0
+        ):
+            raise ModelError(
+                "rollout_sigma_m, rollout_warm_s and rollout_horizon_s must be positive and "
+                "rollout_prior in (0, 1)"
+            )
 
 
 PAPER_RULE = SchemeConfig(
-    combiner_rule="sgd", combiner_form="full", agnostic_member=False, combiner_start="mean"
+    combiner_rule="sgd",
+    combiner_form="full",
+    agnostic_member=False,
+    combiner_start="mean",
+    expert_init="scratch",
+    finetune_iters=None,
+    finetune_lr=None,
 )
 """The paper's weighted experts (the defaults before issue 18): the experts' mean to start
 with, SGD on the combiner and the new-user model, no person-agnostic member."""

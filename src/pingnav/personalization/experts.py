@@ -21,6 +21,7 @@ from pingnav.dynamics.lstm import (
     lstm_cell,
     masked_mse,
 )
+from pingnav.dynamics.rollout import free_run_sq_error, sequence_windows
 from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec, ModelError
 from pingnav.dynamics.transitions import TransitionSet
 from pingnav.personalization.base import (
@@ -60,6 +61,11 @@ class Experts(Scheme):
         self._stack: tuple[tuple[object, ...], list[object], Stacked | None] | None = None
         self._stack_last: tuple[State, np.ndarray, np.ndarray] | None = None
         self._cached: torch.Tensor | None = None  # the experts' outputs on the batch
+        self.rollout_loss: np.ndarray | None = None
+        """``rollout``: each member's (the experts', then the new-user model's) sum over
+        every free-run window seen of its mean squared position error [m^2], scored on each
+        batch before the update that learns from it; None: no window yet."""
+        self._batch_loss: np.ndarray | None = None  # the batch being fitted's part
         self.precision: np.ndarray | None = None
         """``bayes``: the posterior precision of the combiner's weights that updates
         change, one matrix per block (``1 x (3K + 1) x (3K + 1)``, shared by the 3
@@ -78,9 +84,12 @@ class Experts(Scheme):
                     w[:, i * STEP_SIZE : (i + 1) * STEP_SIZE] = torch.eye(STEP_SIZE) / m
             if m == 0 and self.with_new_user:
                 w[:, :STEP_SIZE] = torch.eye(STEP_SIZE)
+            if self.config.combiner_rule == "rollout" and m:
+                w = self._rollout_weights(np.zeros(self.combiner.in_features // STEP_SIZE))
             self.combiner.weight.copy_(w)
             self.combiner.bias.zero_()
         self.precision = None
+        self.rollout_loss = None
 
     @classmethod
     def create(cls, spec: FeatureSpec, **config: Any) -> Experts:
@@ -168,11 +177,53 @@ class Experts(Scheme):
     def forward_norm(self, x: torch.Tensor) -> torch.Tensor:
         return self._combine(self._experts_of(x), x)
 
+    def _rollout_prior(self, k: int) -> np.ndarray:
+        """``rollout``: the members' prior weights (``rollout_prior`` on the person-agnostic
+        member, the rest shared equally; all equal without one)."""
+        agn = [i for i, n in enumerate(self.expert_names) if n == AGNOSTIC]
+        if not agn or k == 1:
+            return np.full(k, 1.0 / k)
+        p = np.full(k, (1.0 - self.config.rollout_prior) / (k - 1))
+        p[agn[0]] = self.config.rollout_prior
+        return p
+
+    def _rollout_weights(self, loss: np.ndarray) -> torch.Tensor:
+        """``rollout``: the combiner whose block of member ``k`` is ``w_k`` times the
+        identity, ``w = softmax(log prior - loss / (2 sigma^2))``: a convex mix of the
+        members' steps, as much as each one's free runs have earned."""
+        k = len(loss)
+        logit = np.log(self._rollout_prior(k)) - loss / (2.0 * self.config.rollout_sigma_m**2)
+        wk = np.exp(logit - logit.max())
+        wk /= wk.sum()
+        w = torch.zeros((STEP_SIZE, STEP_SIZE * k), dtype=torch.float32)
+        for i in range(k):
+            w[:, i * STEP_SIZE : (i + 1) * STEP_SIZE] = float(wk[i]) * torch.eye(STEP_SIZE)
+        return w
+
+    def _free_run_losses(self, batch: Batch) -> np.ndarray | None:
+        """``rollout``: every member's summed free-run error on the batch's windows
+        (:func:`~pingnav.dynamics.rollout.free_run_sq_error`), None when no piece of the
+        batch is long enough for one window."""
+        dt = self.spec.dt_s
+        warm = max(1, round(self.config.rollout_warm_s / dt))
+        win = sequence_windows(
+            batch, warm, max(1, round(self.config.rollout_horizon_s / dt)), max(1, round(1.0 / dt))
+        )
+        if win is None:
+            return None
+        members: list[DynamicsModel] = list(self.expert_models)
+        if self.with_new_user:
+            members.append(self._new_user_model())
+        return np.array([free_run_sq_error(m, *win, warm).sum() for m in members])
+
     def update(self, batch: Batch) -> UpdateReport:
         # the frozen experts' outputs on the batch are computed once, not per iteration
         batch = [(x, y) for x, y in batch if len(x)]
         if not batch:
             return super().update(batch)
+        if self.config.combiner_rule == "rollout":
+            # scored before the update learns from the batch (prequential)
+            self._batch_loss = self._free_run_losses(batch)
         n = max(len(x) for x, _ in batch)
         cx, _, _ = _chunks([x for x, _ in batch], [y for _, y in batch], n)
         self._cached = self._expert_norm(cx)
@@ -180,6 +231,7 @@ class Experts(Scheme):
             return super().update(batch)
         finally:
             self._cached = None
+            self._batch_loss = None
 
     def _fit(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
         if self.config.combiner_rule == "sgd":
@@ -187,6 +239,8 @@ class Experts(Scheme):
         reason = self._fit_new_user(tx, ty, tm) if self.with_new_user else ""
         if reason:
             return reason
+        if self.config.combiner_rule == "rollout":
+            return self._fit_rollout()
         with torch.no_grad():
             z = self._members_norm(self._experts_of(tx), tx)
         rows = tm > 0
@@ -216,6 +270,22 @@ class Experts(Scheme):
         self.precision = prec2
         return ""
 
+    def _fit_rollout(self) -> str:
+        """``rollout``: the members' free-run errors on the batch are added to their sums
+        and the combiner set from them (:meth:`_rollout_weights`); the bias stays 0."""
+        if self._batch_loss is None:
+            return ""
+        loss = (
+            self._batch_loss if self.rollout_loss is None else self.rollout_loss + self._batch_loss
+        )
+        if not np.isfinite(loss).all():
+            return "non-finite free-run error"
+        with torch.no_grad():
+            self.combiner.weight.copy_(self._rollout_weights(loss))
+            self.combiner.bias.zero_()
+        self.rollout_loss = loss
+        return ""
+
     def _fit_new_user(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
         """``bayes``: SGD on the new-user model's own one-step MSE (as ``scratch``)."""
         params = list(self.new_user.parameters())
@@ -227,11 +297,15 @@ class Experts(Scheme):
         return self._sgd(params, loss)
 
     def _saved(self) -> Any:
-        return (*super()._saved(), None if self.precision is None else self.precision.copy())
+        return (
+            *super()._saved(),
+            None if self.precision is None else self.precision.copy(),
+            None if self.rollout_loss is None else self.rollout_loss.copy(),
+        )
 
     def _restore(self, saved: Any) -> None:
         super()._restore(saved)
-        self.precision = saved[2]
+        self.precision, self.rollout_loss = saved[2], saved[3]
 
     def weights(self) -> np.ndarray:
         """``(M [+1],)``: the combiner's mean absolute weight on each member (the
@@ -254,6 +328,8 @@ class Experts(Scheme):
                 out[f"expert{i}_{k}"] = getattr(e, k)
         if self.precision is not None:
             out["combiner_precision"] = self.precision.copy()
+        if self.rollout_loss is not None:
+            out["combiner_rollout_loss"] = self.rollout_loss.copy()
         return out
 
     @classmethod
@@ -271,6 +347,8 @@ class Experts(Scheme):
                 setattr(e, k, np.asarray(arrays[f"expert{i}_{k}"], dtype=np.float32))
         if "combiner_precision" in arrays:
             m.precision = np.array(arrays["combiner_precision"], dtype=np.float64)
+        if "combiner_rollout_loss" in arrays:
+            m.rollout_loss = np.array(arrays["combiner_rollout_loss"], dtype=np.float64)
         return m
 
     # ------------------------------------------------------------------ step interface

@@ -4,12 +4,14 @@ users) and the person-agnostic member; the combiner's Bayesian update.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMReparam
+from pingnav.dynamics.lstm import LSTMConfig, LSTMModel, LSTMReparam, _sequences
+from pingnav.dynamics.spec import ModelError
 from pingnav.dynamics.transitions import TransitionSet
 from pingnav.personalization.base import AGNOSTIC, SchemeConfig
 
@@ -45,8 +47,22 @@ def cluster_users(data: TransitionSet, k: int, *, seed: int = 0) -> list[list[st
     return [g for g in groups if g]
 
 
-def train_expert(data: TransitionSet, config: SchemeConfig, seed: int) -> LSTMModel:
-    """One person-specific expert (1 x 50 LSTM on the reparameterized state)."""
+def train_expert(
+    data: TransitionSet, config: SchemeConfig, seed: int, base: LSTMModel | None = None
+) -> LSTMModel:
+    """One person-specific expert (1 x 50 LSTM on the reparameterized state): trained from
+    a random start, or (``base``, the person-agnostic member) ``base`` fine-tuned on
+    ``data`` (``config.expert_warm_updates`` x ``config.expert_warm_lr``, but never more
+    updates than ``config.expert_updates``, which trained ``base``; ``base``'s units
+    kept)."""
+    if base is not None:
+        m = copy.deepcopy(base)
+        xs, ys = _sequences(data, m.space)
+        if not xs:
+            raise ModelError(f"{m.name}: no segment with two steps or more to learn from")
+        n = min(config.expert_warm_updates, config.expert_updates)
+        m.train_on(xs, ys, n, lr=config.expert_warm_lr, seed=seed)
+        return m
     m = LSTMReparam(data.spec, "reparam", LSTMConfig(n_updates=config.expert_updates, seed=seed))
     m.fit(data)
     return m
@@ -75,11 +91,20 @@ def expert_plan(prior: TransitionSet, config: SchemeConfig) -> list[Member]:
     return plan
 
 
-def train_member(prior: TransitionSet, config: SchemeConfig, member: Member) -> LSTMModel:
-    """The trained model of one member of :func:`expert_plan`."""
+def train_member(
+    prior: TransitionSet, config: SchemeConfig, member: Member, agnostic: LSTMModel | None = None
+) -> LSTMModel:
+    """The trained model of one member of :func:`expert_plan`; with
+    ``config.expert_init="agnostic"``, a person-specific one needs ``agnostic``, the
+    trained person-agnostic member (:func:`train_agnostic`), to start from."""
     if member.agnostic:
         return train_agnostic(prior, config)
-    return train_expert(prior.of_users(list(member.users)), config, member.seed)
+    if config.expert_init == "agnostic" and agnostic is None:
+        raise ModelError(
+            f"expert {member.name!r} starts from the person-agnostic member: none given"
+        )
+    base = agnostic if config.expert_init == "agnostic" else None
+    return train_expert(prior.of_users(list(member.users)), config, member.seed, base)
 
 
 def train_experts(
@@ -91,9 +116,13 @@ def train_experts(
     """Experts for the earlier users (:func:`expert_plan`), trained one after the other:
     the models and their names."""
     plan = expert_plan(prior, config)
+    agnostic = train_agnostic(prior, config) if config.expert_init == "agnostic" else None
     experts = []
     for i, member in enumerate(plan):
-        experts.append(train_member(prior, config, member))
+        if member.agnostic and agnostic is not None:
+            experts.append(agnostic)
+        else:
+            experts.append(train_member(prior, config, member, agnostic))
         if progress is not None:
             progress(i + 1, len(plan))
     return experts, [m.name for m in plan]
