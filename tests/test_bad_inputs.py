@@ -392,7 +392,9 @@ def test_ctrl_c_exits_130_and_leaves_nothing(
     args: list[str], offsets_s: tuple[float, ...], tmp_path: Path
 ) -> None:
     """SIGINT at a few offsets: exit 130, "interrupted", no traceback, no output folder
-    and no temporary sibling left; a rerun completes."""
+    and no temporary sibling left; a rerun completes. (A run that a fast machine finishes
+    before a late offset must then have written its whole output.)"""
+    import shutil
     import signal
     import subprocess
     import sys
@@ -400,15 +402,23 @@ def test_ctrl_c_exits_130_and_leaves_nothing(
 
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
     cmd = [sys.executable, "-m", "pingnav", *args, "--out", "out"]
+    interrupted = 0
     for offset in offsets_s:
         proc = subprocess.Popen(
             cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
         time.sleep(offset)
-        proc.send_signal(signal.SIGINT)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
+        if proc.returncode == 0:  # it had finished: whole, then removed for the next offset
+            assert (tmp_path / "out" / MARKER).is_file(), offset
+            shutil.rmtree(tmp_path / "out")
+            continue
+        interrupted += 1
         assert proc.returncode == 130, err
         assert "interrupted" in err and "Traceback" not in err, err
         assert list(tmp_path.iterdir()) == [], offset
+    assert interrupted >= 1  # the first offset always lands before the end
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True)
     assert done.returncode == 0 and (tmp_path / "out" / MARKER).is_file()

@@ -15,14 +15,17 @@ user's transitions (the paper: 30 s of walking; the batch is then discarded).
   user, or per cluster of users when there are more than ``max_experts``), by default one
   more frozen member trained on all earlier users (person-agnostic, :data:`AGNOSTIC`), a
   new-user LSTM from scratch and a fully connected combiner ``theta_W`` over their
-  outputs. By default the combiner starts with all weight on the person-agnostic member
-  and an update is closed-form: the posterior mean of a Bayesian linear regression of the
-  targets on the members' outputs (``combiner_rule="bayes"``, ``combiner_form="full"``,
-  a strong prior at the start, ``prior_steps``); the new-user model learns its own MSE by
-  SGD.
-  The paper's rule (``combiner_rule="sgd"``: SGD on the MSE plus
-  ``lambda / 2 ||theta_l||^2`` over ``theta_l = [theta_W, theta_{M+1}]``, from the mean of
-  the experts) is kept as an option. Why: docs/personalization.md.
+  outputs. By default each person-specific expert is the person-agnostic member
+  fine-tuned on its users (``expert_init="agnostic"``), and the combiner is a convex mix
+  of the members that weighs each by the position errors of its free runs on the
+  batches seen so far, scored before it learns from each (``combiner_rule="rollout"``:
+  ``softmax(log prior - errors / (2 rollout_sigma_m^2))``, most of the prior on the
+  person-agnostic member); the new-user model learns its own MSE by SGD.
+  Also kept: ``combiner_rule="bayes"`` (the posterior mean of a Bayesian linear
+  regression of the targets on the members' outputs, from a start on the person-agnostic
+  member) and the paper's rule, :data:`PAPER_RULE` (``combiner_rule="sgd"``: SGD on the
+  MSE plus ``lambda / 2 ||theta_l||^2`` over ``theta_l = [theta_W, theta_{M+1}]``, from
+  the mean of experts trained from scratch). Why: docs/personalization.md.
 - ``experts_ns``: the same without the new-user model.
 
 Units: all schemes standardize inputs and outputs with the earlier users' pooled mean and
