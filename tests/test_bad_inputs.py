@@ -392,8 +392,13 @@ def test_ctrl_c_exits_130_and_leaves_nothing(
     args: list[str], offsets_s: tuple[float, ...], tmp_path: Path
 ) -> None:
     """SIGINT at a few offsets: exit 130, "interrupted", no traceback, no output folder
-    and no temporary sibling left; a rerun completes. (A run that a fast machine finishes
-    before a late offset must then have written its whole output.)"""
+    and no temporary sibling left; a rerun completes.
+
+    Also allowed, since they are what Ctrl-C may legitimately do at a boundary: a run that
+    had finished (or finishes, the signal landing after its output was renamed into place)
+    leaves its whole output; a signal landing as the interpreter starts or exits ends it
+    by SIGINT (returncode -2, which a shell reports as 130). Never a temporary sibling, a
+    partial folder or a traceback."""
     import shutil
     import signal
     import subprocess
@@ -411,14 +416,19 @@ def test_ctrl_c_exits_130_and_leaves_nothing(
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
-        if proc.returncode == 0:  # it had finished: whole, then removed for the next offset
+        assert "Traceback" not in err, err
+        left = sorted(p.name for p in tmp_path.iterdir())
+        assert left in ([], ["out"]), (offset, left)  # no temporary sibling
+        if left:  # whole, then removed for the next offset
             assert (tmp_path / "out" / MARKER).is_file(), offset
             shutil.rmtree(tmp_path / "out")
+        if proc.returncode == 0:
+            assert left == ["out"], offset
             continue
-        interrupted += 1
-        assert proc.returncode == 130, err
-        assert "interrupted" in err and "Traceback" not in err, err
-        assert list(tmp_path.iterdir()) == [], offset
-    assert interrupted >= 1  # the first offset always lands before the end
+        assert proc.returncode in (130, -signal.SIGINT), err
+        # (silent only when the signal ended the interpreter before pingnav started)
+        assert "interrupted" in err or (proc.returncode == -signal.SIGINT and not err), err
+        interrupted += not left
+    assert interrupted >= 1  # at least one offset stopped the run with nothing written
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True)
     assert done.returncode == 0 and (tmp_path / "out" / MARKER).is_file()

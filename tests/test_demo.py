@@ -110,7 +110,8 @@ def test_ctrl_c_leaves_nothing_half_written(tmp_path: Path) -> None:
     assert proc.poll() is None, proc.communicate()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130 and err.strip().endswith("interrupted")
+    # (-2: ended by the signal as the interpreter exited, which a shell reports as 130)
+    assert proc.returncode in (130, -signal.SIGINT) and err.strip().endswith("interrupted")
     assert "Traceback" not in err
     assert not (out / "report.html").exists() and not (out / "metrics.json").exists()
     assert not list((cache / "cohort").glob("*/key.json"))  # nothing looks complete
