@@ -114,6 +114,11 @@ def load_data(name: str) -> tuple[TransitionSet, Any]:
     return build_transitions(ds, spec, plan), plan
 
 
+def _expert_seed(i: int) -> int:
+    """The seed of user ``i``'s expert (as the adaptation experiment's pool seeds it)."""
+    return int(np.random.SeedSequence([0, 10_000 + i, 3]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
 class Members:
     """The trained members of every fold, cached on disk."""
 
@@ -132,13 +137,13 @@ class Members:
         return m
 
     def expert(self, i: int, u: str) -> LSTMModel:
-        seed = int(np.random.SeedSequence([0, 10_000 + i, 3]).generate_state(1)[0] & 0x7FFFFFFF)
+        seed = _expert_seed(i)
         return self._cached(f"expert_{u}", lambda: train_expert(self.v.of_users([u]), BASE, seed))
 
     def warm_expert(self, i: int, o: str, u: str, cfg: SchemeConfig) -> LSTMModel:
         """Earlier user ``o``'s expert in new user ``u``'s fold: the fold's agnostic
         member fine-tuned on ``o``'s data (``expert_init="agnostic"``)."""
-        seed = int(np.random.SeedSequence([0, 10_000 + i, 3]).generate_state(1)[0] & 0x7FFFFFFF)
+        seed = _expert_seed(i)
         key = f"warm{cfg.expert_warm_updates}x{cfg.expert_warm_lr:g}_{u}_{o}"
         base = self.agnostic(u)
         return self._cached(key, lambda: train_expert(self.v.of_users([o]), cfg, seed, base))

@@ -624,6 +624,8 @@ BAYES = replace(
 )
 """The weighted experts with a person-agnostic member to start from, the closed-form
 combiner and the held-back check."""
+ROLL = replace(BAYES, combiner_rule="rollout", rollout_sigma_m=1.0, rollout_prior=0.8)
+"""The free-run combiner: each member weighed by its free runs' errors on the batches."""
 
 
 @pytest.fixture(scope="module")
@@ -742,7 +744,9 @@ def test_an_update_never_raises_the_held_back_loss_it_was_checked_against(
         assert any(e["event"] == "held back" for e in sc.events)
 
 
-def test_the_bayesian_rule_is_deterministic_and_survives_save_load(
+@pytest.mark.parametrize("rule", ["bayes", "rollout"])
+def test_the_closed_form_rules_are_deterministic_and_survive_save_load(
+    rule: str,
     prior: TransitionSet,
     experts: list[LSTMModel],
     agnostic: LSTMModel,
@@ -750,16 +754,21 @@ def test_the_bayesian_rule_is_deterministic_and_survives_save_load(
     sway_test: TransitionSet,
     tmp_path: Path,
 ) -> None:
-    a, b = (with_agnostic("experts", prior, experts, agnostic) for _ in range(2))
+    # the state each rule keeps across updates: the posterior precision, or the sums of
+    # the members' free-run errors
+    cfg, kept = (BAYES, "precision") if rule == "bayes" else (ROLL, "rollout_loss")
+    a, b = (with_agnostic("experts", prior, experts, agnostic, cfg) for _ in range(2))
     for batch in sway_adapt[:2]:
         ra, rb = a.update(segment_batch(batch)), b.update(segment_batch(batch))
         assert ra.accepted == rb.accepted
-    assert a.precision is not None and b.precision is not None
-    assert same(weights_of(a), weights_of(b)) and np.array_equal(a.precision, b.precision)
-    assert not np.array_equal(a.precision[0], BAYES.prior_steps * np.eye(a.precision.shape[1]))
-    back = load_model(save_model(a, tmp_path / "bayes.npz"), expect_spec=NONE)
-    assert isinstance(back, Experts) and back.precision is not None
-    assert np.array_equal(back.precision, a.precision)
+    sa, sb = getattr(a, kept), getattr(b, kept)
+    assert sa is not None and sb is not None
+    assert same(weights_of(a), weights_of(b)) and np.array_equal(sa, sb)
+    if rule == "bayes":
+        assert not np.array_equal(sa[0], BAYES.prior_steps * np.eye(sa.shape[1]))
+    back = load_model(save_model(a, tmp_path / f"{rule}.npz"), expect_spec=NONE)
+    assert isinstance(back, Experts) and getattr(back, kept) is not None
+    assert np.array_equal(getattr(back, kept), sa)
     nxt = segment_batch(sway_adapt[2])
     a.update(nxt)
     back.update(nxt)
@@ -778,8 +787,6 @@ def test_bad_rule_settings_are_one_clear_error() -> None:
 
 # ---------------------------------------------------------------------------- 7. experts
 # fine-tuned from the person-agnostic member, and the free-run combiner (issue 18)
-ROLL = replace(BAYES, combiner_rule="rollout", rollout_sigma_m=1.0, rollout_prior=0.8)
-"""The free-run combiner: each member weighed by its free runs' errors on the batches."""
 WARM = replace(EXPERT, agnostic_member=True, expert_init="agnostic", expert_warm_updates=150)
 """Experts that start from the person-agnostic member."""
 
@@ -860,30 +867,6 @@ def test_the_free_run_combiner_turns_to_the_member_whose_free_runs_are_best(
     after = float(window_errors(sc, windows).epe_m.mean())
     b_alone = float(window_errors(experts[1], windows).epe_m.mean())
     assert after < 0.5 * before and after <= 1.1 * b_alone + 1e-3
-
-
-def test_the_free_run_rule_is_deterministic_and_survives_save_load(
-    prior: TransitionSet,
-    experts: list[LSTMModel],
-    agnostic: LSTMModel,
-    sway_adapt: list[list[Segment]],
-    sway_test: TransitionSet,
-    tmp_path: Path,
-) -> None:
-    a, b = (with_agnostic("experts", prior, experts, agnostic, ROLL) for _ in range(2))
-    for batch in sway_adapt[:2]:
-        ra, rb = a.update(segment_batch(batch)), b.update(segment_batch(batch))
-        assert ra.accepted == rb.accepted
-    assert a.rollout_loss is not None and b.rollout_loss is not None
-    assert same(weights_of(a), weights_of(b)) and np.array_equal(a.rollout_loss, b.rollout_loss)
-    back = load_model(save_model(a, tmp_path / "roll.npz"), expect_spec=NONE)
-    assert isinstance(back, Experts) and back.rollout_loss is not None
-    assert np.array_equal(back.rollout_loss, a.rollout_loss)
-    nxt = segment_batch(sway_adapt[2])
-    a.update(nxt)
-    back.update(nxt)
-    assert same(weights_of(back), weights_of(a))
-    assert back.one_step_mse(sway_test) == a.one_step_mse(sway_test)
 
 
 def test_bad_warm_and_free_run_settings_are_one_clear_error() -> None:

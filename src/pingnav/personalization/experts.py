@@ -77,15 +77,15 @@ class Experts(Scheme):
         start = [i for i, n in enumerate(self.expert_names) if n == AGNOSTIC]
         with torch.no_grad():
             w = torch.zeros_like(self.combiner.weight)
-            if self.config.combiner_start == "agnostic" and start:
+            if self.config.combiner_rule == "rollout" and m:  # the prior mix
+                w = self._rollout_weights(np.zeros(self.combiner.in_features // STEP_SIZE))
+            elif self.config.combiner_start == "agnostic" and start:
                 w[:, start[0] * STEP_SIZE : (start[0] + 1) * STEP_SIZE] = torch.eye(STEP_SIZE)
             else:
                 for i in range(m):
                     w[:, i * STEP_SIZE : (i + 1) * STEP_SIZE] = torch.eye(STEP_SIZE) / m
             if m == 0 and self.with_new_user:
                 w[:, :STEP_SIZE] = torch.eye(STEP_SIZE)
-            if self.config.combiner_rule == "rollout" and m:
-                w = self._rollout_weights(np.zeros(self.combiner.in_features // STEP_SIZE))
             self.combiner.weight.copy_(w)
             self.combiner.bias.zero_()
         self.precision = None
