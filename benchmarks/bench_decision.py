@@ -19,10 +19,14 @@ trust on a shared machine: it leaves out the time other processes had the core),
 serving rounds, and the model rows stepped per decision (distinct candidate prefixes
 over the horizon, against 128 x 40).
 ``--member-tolerance T`` leaves out the weighted-experts members of negligible weight
-(``MPCConfig.member_tolerance``): both sets then decide with it, and a third copy of every
-walk decides exactly (T = 0, batched) from the same states; reported beside its time:
-how many decisions are the same as the exact ones (the same tick and instruction, in
-order: a walk whose decision differed then walks elsewhere) and the members stepped.
+(``MPCConfig.member_tolerance``); decisions where no candidate speaks at the first step
+are silence without rollouts (``MPCConfig.skip_silent_now``, the default; ``--no-skip``
+rolls every decision out). Both sets decide with these shortcuts, and unless
+``--no-skip`` with T = 0, a third copy of every walk decides exactly (every member, every
+decision rolled out, batched) from the same states; reported beside its time: how many
+decisions are the same as the exact ones (the same tick and instruction, in order: a walk
+whose decision differed then walks elsewhere), the decisions skipped and the members
+stepped.
 ``--profile`` prints where the batched decisions' time goes (cProfile; not in the
 figures). One PyTorch / BLAS thread.
 """
@@ -56,6 +60,11 @@ def main() -> None:
         default=0.0,
         help="leave out members of negligible weight (MPCConfig.member_tolerance)",
     )
+    ap.add_argument(
+        "--no-skip",
+        action="store_true",
+        help="roll out every decision (MPCConfig.skip_silent_now=False)",
+    )
     args = ap.parse_args()
 
     import dataclasses
@@ -81,7 +90,7 @@ def main() -> None:
         cohort_users=args.users,
         model_updates=args.updates,
         workers=1,
-        mpc=MPCConfig(member_tolerance=args.member_tolerance),
+        mpc=MPCConfig(member_tolerance=args.member_tolerance, skip_silent_now=not args.no_skip),
     )
     t0 = time.perf_counter()
     models = train_models(cfg, runner=LocalRunner(1))
@@ -97,13 +106,16 @@ def main() -> None:
 
     lead_decisions = [len(a.decisions) for a in agents(walks)]
     modes: list[tuple[str, list[Any], Any]] = [("batched", walks, execute), ("alone", copies, None)]
-    if args.member_tolerance > 0:
+    shortcut = args.member_tolerance > 0 or not args.no_skip
+    if shortcut:
         exact = [w.copy() for w in walks]
-        for w in exact:  # the same walk, every member stepped
+        for w in exact:  # the same walk, every member stepped, every decision rolled out
             a = w.policy
             a.config = dataclasses.replace(
-                a.config, mpc=dataclasses.replace(a.config.mpc, member_tolerance=0.0)
+                a.config,
+                mpc=dataclasses.replace(a.config.mpc, member_tolerance=0.0, skip_silent_now=False),
             )
+            a._planner.config = a.config.mpc
         modes.append(("exact", exact, execute))
         kept = [prepare(a.model, member_tolerance=args.member_tolerance) for a in agents(walks)]
         n_members = [
@@ -134,10 +146,11 @@ def main() -> None:
             prof.disable()
         made = [a.decisions[b:] for a, b in zip(agents(ws), before, strict=True)]
         n_dec = sum(len(d) for d in made)
-        rows = [d["rows"] for ds in made for d in ds]
+        rows = [d["rows"] for ds in made for d in ds if not d.get("skipped")]
         entry = {
             "planning_s": round(timer["planning_s"], 3),
             "decisions": n_dec,
+            "skipped": sum(bool(d.get("skipped")) for ds in made for d in ds),
             "ms_per_walker_decision": round(1000 * timer["planning_s"] / max(n_dec, 1), 2),
             "cpu_ms_per_walker_decision": round(1000 * timer["planning_cpu_s"] / max(n_dec, 1), 2),
             "rounds": int(timer["rounds"]),
@@ -154,7 +167,7 @@ def main() -> None:
         for a, b in zip(agents(walks), agents(copies), strict=True)
     )
     result["same_actions_batched_and_alone"] = same
-    if args.member_tolerance > 0:
+    if shortcut:
         ex_agents = agents(modes[2][1])
         pairs = 0
         equal = 0
@@ -165,8 +178,11 @@ def main() -> None:
                     break
                 equal += 1
         result["member_tolerance"] = args.member_tolerance
+        result["skip_silent_now"] = not args.no_skip
+    if args.member_tolerance > 0:
         result["members_stepped_mean"] = round(float(np.mean(n_members)), 2)
         result["members_total"] = kept[0].stack.m + kept[0].stack.own if kept[0].stack else None
+    if shortcut:
         result["decisions_same_as_exact"] = f"{equal}/{pairs}"
         result["speedup_vs_exact"] = round(
             result["exact"]["ms_per_walker_decision"]

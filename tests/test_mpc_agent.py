@@ -297,9 +297,12 @@ def test_busy_speaker_delays_the_turn(corridor: tuple[FloorPlan, Route]) -> None
     cur = straight_cursor(CORNER_X)
     free = planner(route).decide(cur)
     d = planner(route).decide(cur, busy_steps=3)
-    assert free.action == LEFT and d.action == SILENCE
-    assert not d.sequence[:3].any()
-    assert d.best_return < free.best_return - 10.0  # too late for the corner now
+    assert free.action == LEFT and d.action == SILENCE and d.skipped  # nobody speaks now
+    # rolled out all the same, the best waits for the speaker and is too late for the corner
+    full = planner(route, config=replace(SEARCH, skip_silent_now=False))
+    d = full.decide(cur, busy_steps=3)
+    assert d.action == SILENCE and not d.skipped and not d.sequence[:3].any()
+    assert d.best_return < free.best_return - 10.0
     # every candidate waits for the utterance playing now, the default's included
     assert not planner(route).candidates(3, np.array([LEFT]))[:, :3].any()
     mpc = planner(route, config=replace(SEARCH, default_margin=1e9))
@@ -354,6 +357,36 @@ def test_perturbed_sampling_re_times_the_default(corridor: tuple[FloorPlan, Rout
         MPCConfig(sampling="cem")
 
 
+def test_silent_first_step_skips_the_rollouts(corridor: tuple[FloorPlan, Route]) -> None:
+    """The default's word is further away than any re-timing can bring it: no candidate
+    speaks now, so the decision is silence without a rollout (``skip_silent_now``), the
+    same action as when every candidate is rolled out, and the default is the sequence the
+    next decision shifts; a word within reach of a shift is rolled out as before."""
+    _, route = corridor
+    cfg = MPCConfig(n_candidates=64, default_margin=0.0)
+    far = np.zeros(cfg.horizon_steps, dtype=np.int64)
+    far[cfg.max_shift_steps + 4] = LEFT
+    cur = straight_cursor(CORNER_X - 12.0)
+    skip = planner(route, 3, config=cfg)
+    d = skip.decide(cur, default=far)
+    full = planner(route, 3, config=replace(cfg, skip_silent_now=False))
+    ref = full.decide(cur, default=far)
+    assert d.skipped and not ref.skipped
+    assert d.action == ref.action == SILENCE
+    assert d.rows == 0 and ref.rows > 0 and len(d.returns) == 0 and d.predicted_pose is None
+    assert math.isnan(d.best_return) and d.sequence.tolist() == far.tolist()
+    # the next decision's time-shifted row is the default, shifted; the random rows are
+    # drawn from the same stream as without the shortcut
+    nxt = np.concatenate([far[1:], [0]])
+    cand, cand_ref = skip.candidates(0, nxt), full.candidates(0, nxt)
+    assert cand[1].tolist() == nxt.tolist()
+    assert np.array_equal(cand[3:], cand_ref[3:])
+    near = np.zeros(cfg.horizon_steps, dtype=np.int64)
+    near[cfg.max_shift_steps - 2] = LEFT
+    d2 = planner(route, 3, config=cfg).decide(cur, default=near)
+    assert not d2.skipped and d2.rows > 0 and len(d2.returns) == cfg.n_candidates
+
+
 # ---------------------------------------------------------------------------- determinism
 def test_same_seed_same_decisions(corridor: tuple[FloorPlan, Route]) -> None:
     _, route = corridor
@@ -362,7 +395,8 @@ def test_same_seed_same_decisions(corridor: tuple[FloorPlan, Route]) -> None:
     c, _ = closed_loop(route, 8, n_steps=20)
     assert pa == pb
     for da, db in zip(a, b, strict=True):
-        assert da.action == db.action and da.best_return == db.best_return
+        assert da.action == db.action and da.skipped == db.skipped
+        assert np.array_equal([da.best_return], [db.best_return], equal_nan=True)
         assert np.array_equal(da.sequence, db.sequence)
         assert np.array_equal(da.returns, db.returns)
     assert not all(np.array_equal(da.returns, dc.returns) for da, dc in zip(a, c, strict=True))
@@ -566,7 +600,11 @@ def test_mpc_walk_decides_after_the_warm_up_and_is_deterministic(
     decisions = agent_a.decisions
     assert len(decisions) >= 20  # every 0.5 s from 30 s on (off the floor changes)
     assert min(d["t_s"] for d in decisions) >= 30.0
-    assert all(np.isfinite(d["return"]) and d["total"] > 0.0 for d in decisions)
+    assert all(d["total"] > 0.0 for d in decisions)
+    # rolled out, a finite return; skipped (no candidate spoke now), silence
+    assert all(np.isfinite(d["return"]) != d["skipped"] for d in decisions)
+    assert all(d["action"] == 0 for d in decisions if d["skipped"])
+    assert 0 < sum(d["skipped"] for d in decisions) < len(decisions)
     assert all(0 <= d["action"] < len(PLANNER_VOCABULARY) for d in decisions)
     assert not agent_a.updates  # mode mpc: the model stays fixed
     # the same seed: the same walk, the same instructions, the same decisions
@@ -574,8 +612,8 @@ def test_mpc_walk_decides_after_the_warm_up_and_is_deterministic(
     assert [(e.onset_s, e.instruction) for e in a.events] == [
         (e.onset_s, e.instruction) for e in b.events
     ]
-    assert [(d["t_s"], d["action"], d["return"]) for d in decisions] == [
-        (d["t_s"], d["action"], d["return"]) for d in agent_b.decisions
+    assert [(d["t_s"], d["action"], d["return"], d["skipped"]) for d in decisions] == [
+        (d["t_s"], d["action"], d["return"], d["skipped"]) for d in agent_b.decisions
     ]
     # NavCog alone on the same seed says the same for the first 30 s (it drives them)
     c, agent_c = guided_walk(plan, None, "navcog", 4, 50.0)

@@ -372,6 +372,7 @@ class PINGAgent:
                 "return": d.best_return,
                 "rows": d.rows,
                 "predicted": d.predicted_pose,
+                "skipped": d.skipped,
                 "total": time.perf_counter() - t0,
             }
         )

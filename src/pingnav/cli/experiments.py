@@ -610,10 +610,18 @@ def experiment_adaptation(
 @click.option(
     "--member-tolerance",
     type=Finite(0.0, 1000.0, min_closed=True),
-    default=0.0,
+    default=0.05,
     show_default=True,
     help="Leave out of the MPC's rollouts the weighted-experts members whose outputs, all "
     "together, move a normalized prediction by at most this much per step (0: all, exact).",
+)
+@click.option(
+    "--skip/--no-skip",
+    "skip_silent",
+    default=True,
+    show_default=True,
+    help="Decide silence without rollouts where no candidate speaks at the first step "
+    "(--no-skip: roll every decision out, the reference).",
 )
 @cohort_explore_option
 @route_options(routes=True)
@@ -635,6 +643,7 @@ def experiment_navigation(
     candidates: int,
     horizon: int,
     member_tolerance: float,
+    skip_silent: bool,
     cohort_explore: bool,
     map_spec: str | None,
     start: str | None,
@@ -660,7 +669,10 @@ def experiment_navigation(
 
     try:
         mpc = MPCConfig(
-            horizon_steps=horizon, n_candidates=candidates, member_tolerance=member_tolerance
+            horizon_steps=horizon,
+            n_candidates=candidates,
+            member_tolerance=member_tolerance,
+            skip_silent_now=skip_silent,
         )
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--horizon/--candidates") from None

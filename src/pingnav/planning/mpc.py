@@ -29,8 +29,9 @@ from the same warm state, each distinct prefix of them once
 recomputed along each rollout), the rewards of the predicted
 poses are summed (``gamma = 1`` by default), and the first instruction of the best
 sequence is returned, unless it beats the default policy's sequence by less than
-``default_margin``. The planner knows nothing of buildings: the reward and the
-surroundings come in as functions.
+``default_margin``. A decision where no candidate speaks at the first step is silence
+without any rollout (``skip_silent_now``). The planner knows nothing of buildings: the
+reward and the surroundings come in as functions.
 """
 
 from __future__ import annotations
@@ -81,12 +82,21 @@ class MPCConfig:
     """``perturb``: the chance that a sample gets one extra random instruction (0 by
     default: on validation walkers, seed 1000, 0.25 gave lower rewards and more
     unarrived walks than 0; ``docs/planning.md``)."""
-    member_tolerance: float = 0.0
+    member_tolerance: float = 0.05
     """Weighted-experts members whose outputs, all together, can change a normalized
     prediction by at most this much per step are not rolled out
-    (:func:`pingnav.planning.batch.prepare`); 0: every member, exact (the default: the
-    evaluation's adapted experts keep 9 of 10 members at 0.05, so it saves them nothing;
-    quickly trained experts keep about 2; ``docs/engine.md``)."""
+    (:func:`pingnav.planning.batch.prepare`); 0: every member, exact. Under the free-run
+    combiner (``SchemeConfig.combiner_rule = "rollout"``) an adapted user's weights
+    gather on a few members: at 0.05 about 2 of 10 are stepped, a PING decision costs
+    about a third less, and on validation walkers (seeds 1000 and 1001) no metric moved
+    beyond its 95% interval (``docs/engine.md``)."""
+    skip_silent_now: bool = True
+    """When no candidate speaks at the first step, the action is silence whatever the
+    rollouts would score: they are skipped, and the default policy's sequence (row 0) is
+    taken as the best, the one the next decision shifts (the rollouts would keep it too
+    unless another candidate beat it by ``default_margin``). About half of PING's
+    decisions are of this kind (the default's next word more than ``max_shift_steps``
+    away). False: every decision is rolled out (the reference; ``docs/engine.md``)."""
     default_margin: float = 2.0
     """The default policy's sequence is kept unless another candidate's predicted return
     beats it by this much (reward units: 1 = one step of -1). A model's small errors then
@@ -124,6 +134,10 @@ class Decision:
     rows: int = 0
     """Model rows stepped for its rollouts (distinct candidate prefixes, summed over the
     horizon; at most ``C x L``)."""
+    skipped: bool = False
+    """No candidate spoke at the first step, so nothing was rolled out
+    (``MPCConfig.skip_silent_now``): ``best_return`` is NaN, ``returns`` empty and
+    ``predicted_pose`` None."""
 
 
 class MPCPlanner:
@@ -281,6 +295,18 @@ class MPCPlanner:
         (``cursor.state`` then in the executor's layout)."""
         t0 = time.perf_counter()
         seqs = self.candidates(busy_steps, default)
+        if self.config.skip_silent_now and not seqs[:, 0].any():
+            # silence now whatever the scores: the default stands as the best sequence
+            self.previous = seqs[0]
+            dt = time.perf_counter() - t0
+            return Decision(
+                action=0,
+                best_return=math.nan,
+                sequence=seqs[0].copy(),
+                returns=np.zeros(0),
+                seconds={"candidates": dt, "rollout": 0.0, "reward": 0.0, "total": dt},
+                skipped=True,
+            )
         c = len(seqs)
         handle = handle or prepare(self.model, member_tolerance=self.config.member_tolerance)
         cur = Cursor(
