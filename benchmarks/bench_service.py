@@ -4,26 +4,31 @@ A server (``pingnav serve``) is started on the loopback address (127.0.0.1, a fr
 with a fresh SQLite file; ``--walkers`` replayed walkers (the reference client's,
 :class:`pingnav.service.client.ReplayWalk`, seeds 0..N-1, each its own user) walk
 ``--route`` at the wall clock's pace, one estimate every 0.5 s, their starts spread over
-0.5 s. Every walker and session is made before the walks start (making a walker takes
-seconds of CPU, which would otherwise hold up the replies of the walks already going).
-Bounded: every walk ends after at most ``--seconds`` of walking or ``--seconds`` + 30 s
-of wall time (a server that cannot keep up slows the walks down; each walk then ends with
-its last estimate answered), the whole run is cancelled after ``--seconds`` + 60 s + 5 s
-per walker, and the server is stopped at the end.
+``--stagger`` s (0.5 by default: all at once, the worst case, every walk's PING part and
+first model update starting together; a larger spread is users arriving one by one).
+Every walker and session is made before the walks start (making a walker takes seconds
+of CPU, which would otherwise hold up the replies of the walks already going). Bounded:
+every walk ends after at most ``--seconds`` of walking or ``--seconds`` + 30 s (+
+``--stagger``) of wall time (a server that cannot keep up slows the walks down; each
+walk then ends with its last estimate answered), the whole run is cancelled after
+``--seconds`` + ``--stagger`` + 60 s + 5 s per walker, and the server is stopped at the
+end.
 
 Reported: estimates sent and answered (no message lost: equal, no error frame); latency
-p50/p99 [ms] of every estimate: ``round_trip_ms`` as the client sees it (send to reply,
-on its event loop), ``service_ms`` as the service sees it (frame received to answer
-sent: the decision, its commit and the service's event-loop waits), ``decision_ms`` (the
-policy's computation alone, batched with other sessions' for ``ping``), ``commit_ms``
-(the database's; the commits of sessions due together share a transaction);
-``client_loop_lag_ms``, how late the client's own event loop runs (the walkers' walker,
-sensors and localizer share it: its share of the round trip); the server's batches
-(rounds, largest, decisions served together), transactions and PING model updates (run
-after their answers: count, longest); the machine's load
-average before and after. Targets (issue 16): p99 at most 200 ms for ``ping`` (the
-decisions of concurrent sessions batched), 20 ms for ``navcog``; ``meets_target`` judges
-the service's latency (``service_ms``), the round trip is reported beside it.
+p50/p90/p95/p99 [ms] of every estimate: ``round_trip_ms`` as the client sees it (send to
+reply, on its event loop), ``service_ms`` as the service sees it (frame received to
+answer sent: the decision, its commit and the service's event-loop waits),
+``decision_ms`` (the policy's computation alone, batched with other sessions' for
+``ping``), ``commit_ms`` (the database's; the commits of sessions due together share a
+transaction); ``client_loop_lag_ms``, how late the client's own event loop runs (the
+walkers' walker, sensors and localizer share it: its share of the round trip); the
+server's batches (rounds, largest, decisions served together), transactions and PING
+model updates (run after their answers: count, longest); the machine's load average
+before and after. Targets (issue 16): p99 at most 200 ms for ``ping`` (the decisions of
+concurrent sessions batched), 20 ms for ``navcog``; ``meets_target`` judges the
+service's latency (``service_ms``), the round trip is reported beside it;
+``over_target`` counts the estimates whose service time was over the target, by the
+walk's time (per 10 s).
 
     python benchmarks/bench_service.py --policy navcog
     python benchmarks/bench_service.py --policy ping
@@ -40,7 +45,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from _common import ROOT, write_result
 
@@ -67,6 +72,12 @@ def main() -> None:
         default=60.0,
         help="walking time per walker [s] (PING plans after the first 30 s, NavCog's warm-up)",
     )
+    ap.add_argument(
+        "--stagger",
+        type=float,
+        default=0.5,
+        help="the walks start spread over this long [s] (0.5: together, the worst case)",
+    )
     ap.add_argument("--route", default="route1")
     ap.add_argument("--experts", default="quick", help="the server's --experts (ping)")
     ap.add_argument(
@@ -77,6 +88,8 @@ def main() -> None:
         "length changes what they predict, not the arithmetic of a decision",
     )
     args = ap.parse_args()
+    if not 0.0 <= args.stagger <= 600.0:
+        ap.error("--stagger must be within 0-600 s")
     if not 1 <= args.walkers <= 200 or not 1.0 <= args.seconds <= 600.0:
         ap.error("walkers must be 1..200 and seconds 1..600 (the benchmark is bounded)")
 
@@ -116,8 +129,16 @@ def main() -> None:
             t1 = time.monotonic()
             walks, lag_ms = asyncio.run(
                 asyncio.wait_for(
-                    _load(url, args.route, args.policy, args.walkers, args.seconds, stats),
-                    timeout=args.seconds + 60.0 + args.walkers * 5.0,
+                    _load(
+                        url,
+                        args.route,
+                        args.policy,
+                        args.walkers,
+                        args.seconds,
+                        stats,
+                        args.stagger,
+                    ),
+                    timeout=args.seconds + args.stagger + 60.0 + args.walkers * 5.0,
                 )
             )
             wall_s = time.monotonic() - t1
@@ -139,6 +160,7 @@ def main() -> None:
             "policy": args.policy,
             "walkers": args.walkers,
             "walk_seconds_max": args.seconds,
+            "stagger_s": args.stagger,
             "route": args.route,
             "experts": experts,
             "expert_updates": args.expert_updates,
@@ -165,12 +187,19 @@ def main() -> None:
             "arrived": sum(bool(w["arrived"]) for w in walks),
             "target_p99_ms": target,
             "meets_target": svc["p99"] is not None and svc["p99"] <= target,
+            "over_target": over_target(stats, target),
         },
     )
 
 
 async def _load(
-    url: str, route: str, policy: str, walkers: int, seconds: float, stats: ReplayStats
+    url: str,
+    route: str,
+    policy: str,
+    walkers: int,
+    seconds: float,
+    stats: ReplayStats,
+    stagger: float,
 ) -> tuple[list[dict[str, object]], list[float]]:
     from pingnav.service.client import LoopLag, replay_many
 
@@ -178,11 +207,25 @@ async def _load(
     try:
         walks = await replay_many(
             url, route, 0, policy, walkers, realtime=True, max_time_s=seconds, stats=stats,
-            stagger_s=0.5, on_start=lag.start, stop_after_s=seconds + 30.0,
+            stagger_s=stagger, on_start=lag.start, stop_after_s=seconds + 30.0 + stagger,
         )  # fmt: skip
     finally:
         lag.stop()
     return walks, lag.lag_ms
+
+
+def over_target(stats: Any, target_ms: float) -> dict[str, Any]:
+    """The estimates whose service time was over ``target_ms``: how many, and how they
+    spread over the walk (counts per 10 s of walk time)."""
+    slow = [t for t, ms in zip(stats.walk_s, stats.service_ms, strict=True) if ms > target_ms]
+    bins: dict[str, int] = {}
+    for t in slow:
+        k = int(t // 10) * 10
+        bins[f"{k}-{k + 10}s"] = bins.get(f"{k}-{k + 10}s", 0) + 1
+    return {
+        "count": len(slow),
+        "by_walk_time": dict(sorted(bins.items(), key=lambda kv: int(kv[0].split("-")[0]))),
+    }
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -57,6 +58,8 @@ class ReplayStats:
     answer (the decision, its commit, the waits of the service's event loop) [ms]."""
     commit_ms: list[float] = field(default_factory=list)
     """The database commit of every estimate that had one [ms]."""
+    walk_s: list[float] = field(default_factory=list)
+    """The walk's time of every estimate [s] (when in the walk each latency above was)."""
     sent: int = 0
     answered: int = 0
     errors: list[dict[str, Any]] = field(default_factory=list)
@@ -217,6 +220,7 @@ async def replay_walk(
             stats.answered += 1
             stats.decision_ms.append(float(reply.get("decision_ms", 0.0)))
             stats.service_ms.append(float(reply.get("service_ms", 0.0)))
+            stats.walk_s.append(float(msg.get("t_s", math.nan)))
             if "commit_ms" in reply:
                 stats.commit_ms.append(float(reply["commit_ms"]))
             rw.apply(reply)
@@ -306,11 +310,9 @@ class LoopLag:
 
 
 def percentiles(values: list[float]) -> dict[str, float | None]:
-    """p50 and p99 of ``values`` (None when empty)."""
+    """p50, p90, p95 and p99 of ``values`` (None when empty)."""
+    qs = (50, 90, 95, 99)
     if not values:
-        return {"p50": None, "p99": None}
+        return {f"p{q}": None for q in qs}
     a = np.asarray(values, dtype=float)
-    return {
-        "p50": round(float(np.percentile(a, 50)), 3),
-        "p99": round(float(np.percentile(a, 99)), 3),
-    }
+    return {f"p{q}": round(float(np.percentile(a, q)), 3) for q in qs}
