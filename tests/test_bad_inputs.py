@@ -93,6 +93,7 @@ BAD_NUMBERS = [
         ("navigation", "--member-tolerance", v, "'--member-tolerance'")
         for v in ("-1", "nan", "inf", "1e9", "x")
     ],
+    *[("navigation", "--population", v, "'--population'") for v in ("", "Study", "all")],
     ("sweep-pred", "--updates", "0", "'--updates'"),
     ("sweep-pred", "--folds", "-1", "'--folds'"),
     ("sweep-nav", "--trials", "-1", "'--trials'"),

@@ -66,3 +66,22 @@ def test_a_trial_is_deterministic_for_its_seed(models: dict[str, object]) -> Non
 def test_unknown_policy_is_refused() -> None:
     with pytest.raises(NavigationError, match="unknown policies nope"):
         NavigationConfig(policies=("navcog", "nope"))
+
+
+def test_population_option_draws_the_study_walkers(tmp_path: Path) -> None:
+    """``--population study`` walks the study's walkers (the config says so), other
+    profiles than the wide population's for the same seeds."""
+    from click.testing import CliRunner
+
+    from pingnav.cli import cli
+    from pingnav.experiments.navigation import trial_profile
+
+    base = ["experiment", "navigation", "--policies", "navcog", "--trials", "1"]
+    for pop in ("study", "wide"):
+        out = tmp_path / pop
+        r = CliRunner().invoke(cli, [*base, "--population", pop, "--out", str(out)])
+        assert r.exit_code == 0, r.output
+        cfg = json.loads((out / "config.json").read_text())
+        assert cfg["wide"] is (pop == "wide")
+    study, wide = NavigationConfig(wide=False), NavigationConfig(wide=True)
+    assert trial_profile(study, 0) != trial_profile(wide, 0)

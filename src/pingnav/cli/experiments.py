@@ -616,6 +616,14 @@ def experiment_adaptation(
     "together, move a normalized prediction by at most this much per step (0: all, exact).",
 )
 @click.option(
+    "--population",
+    type=click.Choice(["wide", "study"]),
+    default="wide",
+    show_default=True,
+    help="Walkers drawn from the wide population (every between-user spread doubled: very "
+    "slow, late or veering users) or from the study's (cane users as calibrated).",
+)
+@click.option(
     "--skip/--no-skip",
     "skip_silent",
     default=True,
@@ -643,6 +651,7 @@ def experiment_navigation(
     candidates: int,
     horizon: int,
     member_tolerance: float,
+    population: str,
     skip_silent: bool,
     cohort_explore: bool,
     map_spec: str | None,
@@ -683,6 +692,7 @@ def experiment_navigation(
         model_updates=updates,
         cohort_explore=cohort_explore,
         mpc=mpc,
+        wide=population == "wide",
         batch=batch,
         map=map_spec,
         routes=_route_ends(start, goal, routes),
