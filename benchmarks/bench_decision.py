@@ -116,6 +116,11 @@ def main() -> None:
                 mpc=dataclasses.replace(a.config.mpc, member_tolerance=0.0, skip_silent_now=False),
             )
             a._planner.config = a.config.mpc
+        # each copy deep-copied its own frozen experts; share one set, as the originals
+        # share theirs, so that the exact walkers' steps are served together too
+        shared = exact[0].policy.model.expert_models
+        for w in exact[1:]:
+            w.policy.model.expert_models = shared
         modes.append(("exact", exact, execute))
         kept = [prepare(a.model, member_tolerance=args.member_tolerance) for a in agents(walks)]
         n_members = [
