@@ -40,8 +40,16 @@ from pingnav.service.protocol import AppEvent, BadMessage, parse
 
 POLICIES = ("ping", "navcog")
 
+UPDATE_THREADS = 2
+"""Threads that run the sessions' model updates. Two on this 2-core machine: when 50
+walks start together their first updates queue, and a second thread halved the tail (p99
+1483 to 836 ms) and also lowered it when the walks start one by one (147 to 81 ms);
+``docs/service.md``. One per update at once took up to 3 s each."""
+
 
 # ---------------------------------------------------------------------------- bodies
+
+
 class MapUpload(BaseModel):
     """A map as ``pingnav route`` reads it: one native GeoJSON file, or the files of a
     HULOP map (features and node map), by file name."""
@@ -111,9 +119,11 @@ class Service:
         its commit and the event loop's waits."""
         self.update_ms: list[float] = []
         """Every PING model update, run after its estimate's answer [ms]."""
-        self.updater = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pingnav-update")
-        """The thread the sessions' model updates run in, one after the other (beside the
-        batch of decisions, not in it; several at once would share the same cores)."""
+        self.updater = ThreadPoolExecutor(
+            max_workers=UPDATE_THREADS, thread_name_prefix="pingnav-update"
+        )
+        """The threads the sessions' model updates run in (beside the batch of decisions,
+        not in it; each session's update is its own, so their order does not matter)."""
 
     # -------------------------------------------------------------- start
     def load(self, say: Any = print) -> None:
