@@ -5,8 +5,8 @@
 Each walker of the navigation evaluation (seed ``--seed``, the routes in turn) walks twice
 under NavCog's rules with the same seeds: as they are (``navcog``), and with an oracle
 (``exit_oracle``) that, at the very tick the true walker leaves the lift, gives the
-heading request NavCog would give ("Make a u-turn" over 135 deg, "turn left/right" over
-67.5, else a slight turn), from the walker's *true* heading against the route's first
+heading request NavCog's rules would give (:meth:`NavCogPolicy.heading_instruction`, over
+``change_heading_deg``), from the walker's *true* heading against the route's first
 leg on the new floor. No policy can speak sooner: the walker ignores speech while it
 rides, and the rules speak at their first estimate on the new floor (0.5 s later at
 most). Prints the large deviations per walk, those at floor changes, and the paired
@@ -34,7 +34,6 @@ from pingnav.experiments.navigation import (
     trial_route,
     walk_routes,
 )
-from pingnav.mdp.actions import Direction, Instruction, InstructionType
 
 
 def exit_heading(route: Route, floor: int) -> float | None:
@@ -47,19 +46,6 @@ def exit_heading(route: Route, floor: int) -> float | None:
     return None
 
 
-def heading_request(err: float) -> Instruction | None:
-    """NavCog's heading request for a heading error ``err`` [rad] (None under 30 deg)."""
-    a = abs(math.degrees(err))
-    d = Direction.RIGHT if err > 0 else Direction.LEFT
-    if a > 135.0:
-        return Instruction(InstructionType.TURN, d, 180.0)
-    if a > 67.5:
-        return Instruction(InstructionType.TURN, d, 90.0)
-    if a > 30.0:
-        return Instruction(InstructionType.SLIGHT_TURN, d, a)
-    return None
-
-
 def walk(index: int, cfg: NavigationConfig, oracle: bool) -> dict[str, Any]:
     w, rules = new_walk(index, "navcog", cfg, {}, trial_route(cfg, index))
     floor = w.pose.floor
@@ -67,9 +53,9 @@ def walk(index: int, cfg: NavigationConfig, oracle: bool) -> dict[str, Any]:
         said = list(rules.act(obs))
         if oracle and w.pose.floor != floor:
             h = exit_heading(w.route, w.pose.floor)
-            ins = None if h is None else heading_request(wrap_angle(w.pose.heading_rad - h))
-            if ins is not None:
-                said.insert(0, ins)
+            err = math.nan if h is None else wrap_angle(w.pose.heading_rad - h)
+            if abs(math.degrees(err)) > rules.config.change_heading_deg:  # as the rules ask
+                said.insert(0, rules.heading_instruction(err))
         floor = w.pose.floor
         w.advance(said)
     log = w.log()

@@ -493,7 +493,7 @@ class NavCogPolicy:
             then = Instruction.turn(leg.turn.angle_deg, style="navcog")
         return Instruction(InstructionType.FORWARD, Direction.AHEAD, d, then=then)
 
-    def _heading_instruction(self, err: float) -> Instruction:
+    def heading_instruction(self, err: float) -> Instruction:
         """A turn towards the route's heading (``err`` = estimate - route, rad)."""
         c = self.config
         a = abs(err) / _RAD
@@ -510,7 +510,7 @@ class NavCogPolicy:
         """Ask for a turn towards the route's heading (``err`` = estimate - route, rad), or
         for ``cmd``; the leg goes on once the heading error is under the margin."""
         if cmd is None:
-            cmd = self._heading_instruction(err)
+            cmd = self.heading_instruction(err)
         self._bearing = True
         self._cmd, self._cmd_vibrate, self._cmd_t = cmd, False, t
         self._say(ev, t, P_HEADING, cmd)
@@ -524,7 +524,7 @@ class NavCogPolicy:
             if self._cmd_vibrate:
                 out.append(VIB_ONSET)
             elif err is not None:
-                self._cmd = self._heading_instruction(err)
+                self._cmd = self.heading_instruction(err)
             self._cmd_t = t
             self._say(ev, t, P_ACTION if self._cmd_vibrate else P_HEADING, self._cmd)
 
