@@ -122,6 +122,7 @@ def main() -> None:
         for w in exact[1:]:
             w.policy.model.expert_models = shared
         modes.append(("exact", exact, execute))
+    if args.member_tolerance > 0:  # the members each walker keeps, from where the timing starts
         kept = [prepare(a.model, member_tolerance=args.member_tolerance) for a in agents(walks)]
         n_members = [
             int(h.stack.active.sum()) if h.stack.active is not None else h.stack.m + h.stack.own
@@ -184,16 +185,15 @@ def main() -> None:
                 equal += 1
         result["member_tolerance"] = args.member_tolerance
         result["skip_silent_now"] = not args.no_skip
-    if args.member_tolerance > 0:
-        result["members_stepped_mean"] = round(float(np.mean(n_members)), 2)
-        result["members_total"] = kept[0].stack.m + kept[0].stack.own if kept[0].stack else None
-    if shortcut:
         result["decisions_same_as_exact"] = f"{equal}/{pairs}"
         result["speedup_vs_exact"] = round(
             result["exact"]["ms_per_walker_decision"]
             / max(result["batched"]["ms_per_walker_decision"], 1e-9),
             2,
         )
+    if args.member_tolerance > 0:
+        result["members_stepped_mean"] = round(float(np.mean(n_members)), 2)
+        result["members_total"] = kept[0].stack.m + kept[0].stack.own if kept[0].stack else None
     b, a = result["batched"], result["alone"]
     result["speedup"] = round(
         a["ms_per_walker_decision"] / max(b["ms_per_walker_decision"], 1e-9), 2

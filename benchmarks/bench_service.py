@@ -44,6 +44,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -218,13 +219,10 @@ def over_target(stats: Any, target_ms: float) -> dict[str, Any]:
     """The estimates whose service time was over ``target_ms``: how many, and how they
     spread over the walk (counts per 10 s of walk time)."""
     slow = [t for t, ms in zip(stats.walk_s, stats.service_ms, strict=True) if ms > target_ms]
-    bins: dict[str, int] = {}
-    for t in slow:
-        k = int(t // 10) * 10
-        bins[f"{k}-{k + 10}s"] = bins.get(f"{k}-{k + 10}s", 0) + 1
+    bins = Counter(int(t // 10) * 10 for t in slow)
     return {
         "count": len(slow),
-        "by_walk_time": dict(sorted(bins.items(), key=lambda kv: int(kv[0].split("-")[0]))),
+        "by_walk_time": {f"{k}-{k + 10}s": n for k, n in sorted(bins.items())},
     }
 
 

@@ -48,8 +48,6 @@ walks start together their first updates queue, and a second thread halved the t
 
 
 # ---------------------------------------------------------------------------- bodies
-
-
 class MapUpload(BaseModel):
     """A map as ``pingnav route`` reads it: one native GeoJSON file, or the files of a
     HULOP map (features and node map), by file name."""
