@@ -14,6 +14,7 @@ import itertools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import pytest
 import shapely
@@ -1085,3 +1086,52 @@ def test_walking_back_and_stalls_are_deterministic(name: str) -> None:
         samples = scripted([("stand", 40.0)])
     pol = NavCogPolicy()
     assert run(pol, r, plan, samples) == run(pol, r, plan, samples)
+
+
+def _deep_fork(policy: NavCogPolicy) -> NavCogPolicy:
+    """The reference fork: a deep copy sharing the plan, the route and its tables."""
+    import copy
+
+    p: Any = policy
+    static = (p._plan, p._graph, p._route, p._goal, p.config, p._steps, p._leg_step, p._items)
+    memo: dict[int, Any] = {id(v): v for v in static if v is not None}
+    return copy.deepcopy(policy, memo)
+
+
+def test_fork_goes_on_alone_as_a_deep_copy_would() -> None:
+    """A fork fed other estimates (off to one side, turned) says what a deep copy would,
+    and the policy it was forked from goes on as if never forked: the MPC agent forks
+    NavCog at every decision for its closed-loop default sequence."""
+    plan = default_building()
+    route = plan_route(plan, *ROUTES["route1"])
+    samples = walk_route(route)
+    pol, ref = NavCogPolicy(), NavCogPolicy()
+    pol.reset(route, plan)
+    ref.reset(route, plan)
+    ends = -math.inf
+    said: list[tuple[float, Instruction]] = []
+    forks = 0
+    for k, (t, pose, _) in enumerate(samples):
+        speaking = t < ends - 1e-9
+        out = pol.act(Observation(t, pose, speaking, ends))
+        assert out == ref.act(Observation(t, pose, speaking, ends))
+        speech = [i for i in out if not i.is_vibration]
+        if speech:
+            ends = t + speech[0].duration_s()
+        said += [(t, i) for i in out]
+        if k % 40 == 20:  # run a fork and a deep copy ahead on other estimates
+            forks += 1
+            twin, deep = pol.fork(), _deep_fork(pol)
+            for t2, p2, _ in samples[k + 1 : k + 81]:
+                off = Pose(p2.x + 0.9, p2.y - 0.6, p2.heading_rad + 0.5, p2.floor)
+                assert twin.act(Observation(t2, off, False, ends)) == deep.act(
+                    Observation(t2, off, False, ends)
+                )
+            assert twin.speed_mps == deep.speed_mps and twin.done == deep.done
+            tr, tr_ref = pol.tracker, ref.tracker  # the original's progress untouched
+            assert (tr.leg, tr.s_m) == (tr_ref.leg, tr_ref.s_m)
+            assert vars(tr).keys() == vars(tr_ref).keys()
+            for name, v in vars(tr).items():
+                if isinstance(v, dict | int | float):
+                    assert v == vars(tr_ref)[name], name
+    assert forks > 10 and len(said) > 10 and pol.done

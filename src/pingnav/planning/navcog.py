@@ -194,16 +194,22 @@ class NavCogPolicy:
 
     def fork(self) -> NavCogPolicy:
         """A copy that goes on on its own from here (the route's static tables shared):
-        what a planner runs ahead on predicted estimates."""
+        what a planner runs ahead on predicted estimates (every decision of an MPC
+        agent). A shallow copy whose containers are copied (the speed window, the
+        landmark memory, the speech queue: their items are immutable or never changed in
+        place) and whose route tracker is forked; the same as a deep copy that shares the
+        plan, the route and its tables, at a fraction of its cost."""
         import copy
 
-        static = (self._plan, self._graph, self._route, self._goal, self.config)
-        memo: dict[int, Any] = {id(v): v for v in static if v is not None}
+        twin = copy.copy(self)
+        static: set[int] = set()
         if self._route is not None:
-            for v in (self._steps, self._leg_step, self._items):
-                memo[id(v)] = v
-            memo[id(self._tracker)] = self._tracker.fork()
-        return copy.deepcopy(self, memo)
+            static = {id(self._steps), id(self._leg_step), id(self._items)}
+            twin._tracker = self._tracker.fork()
+        for k, v in vars(self).items():
+            if isinstance(v, list | dict | set | deque) and id(v) not in static:
+                setattr(twin, k, copy.copy(v))
+        return twin
 
     # ------------------------------------------------------------------ route set-up
     def _load(self, route: Route) -> None:
