@@ -107,6 +107,8 @@ class LSTMModel(DynamicsModel):
         self.out_mean = np.zeros(STEP_SIZE, dtype=np.float32)
         self.out_std = np.ones(STEP_SIZE, dtype=np.float32)
         self._cells: list[nn.LSTMCell] | None = None
+        self._weights: dict[int, tuple[tuple[object, ...], list[torch.Tensor], torch.Tensor]] = {}
+        """Per layer, :meth:`_step_weights`' key, parameters and weights."""
 
     @classmethod
     def create(cls, spec: FeatureSpec, **config: Any) -> LSTMModel:
@@ -164,7 +166,6 @@ class LSTMModel(DynamicsModel):
         c0t = np.ascontiguousarray(c0.transpose(1, 2, 0), dtype=np.float32)
         h_new = np.empty((layers, hh, b), dtype=np.float32)
         c_new = np.empty((layers, hh, b), dtype=np.float32)
-        lstm = self.net.lstm
         below = x.T  # the layer's input, features x batch
         with torch.inference_mode():
             for i in range(layers):
@@ -176,15 +177,7 @@ class LSTMModel(DynamicsModel):
                     xh[:STEP_SIZE] /= self.in_std[:, None]
                 xh[n_in] = 1.0
                 xh[n_in + 1 :] = h0t[i]
-                w = torch.cat(
-                    [
-                        getattr(lstm, f"weight_ih_l{i}"),
-                        (getattr(lstm, f"bias_ih_l{i}") + getattr(lstm, f"bias_hh_l{i}"))[:, None],
-                        getattr(lstm, f"weight_hh_l{i}"),
-                    ],
-                    dim=1,
-                )
-                g = torch.mm(w, torch.from_numpy(xh))
+                g = torch.mm(self._step_weights(i), torch.from_numpy(xh))
                 lstm_cell(
                     g.view(4, hh, b),
                     torch.from_numpy(c0t[i]),
@@ -196,6 +189,28 @@ class LSTMModel(DynamicsModel):
             y = torch.addmm(head.bias[:, None], head.weight, torch.from_numpy(below))  # 3 x B
         new = (h_new.transpose(2, 0, 1), c_new.transpose(2, 0, 1))
         return self._denorm_out(y.numpy().T), new
+
+    def _step_weights(self, i: int) -> torch.Tensor:
+        """Layer ``i``'s ``[W_ih, b_ih + b_hh, W_hh]`` for :meth:`step`, kept while its
+        parameters are the same tensors, unmodified (a tensor's version counter moves with
+        every in-place change: an optimizer step, ``load_state_dict``)."""
+        lstm = self.net.lstm
+        ps = [getattr(lstm, f"{k}_l{i}") for k in ("weight_ih", "bias_ih", "bias_hh", "weight_hh")]
+        key = tuple((id(q), q._version) for q in ps)
+        cache = self.__dict__.setdefault("_weights", {})  # (absent from older pickles)
+        hit = cache.get(i)
+        if hit is not None and hit[0] == key:
+            return hit[2]
+        with torch.no_grad():
+            w = torch.cat([ps[0], (ps[1] + ps[2])[:, None], ps[3]], dim=1)
+        cache[i] = (key, ps, w)  # the parameters kept: their identities stay theirs
+        return w
+
+    def __getstate__(self) -> dict[str, Any]:
+        # copies and pickles leave the step weights behind (their keys hold identities)
+        state = self.__dict__.copy()
+        state["_weights"] = {}
+        return state
 
     def predict_sequence(
         self, inputs: np.ndarray, state: State | None = None
@@ -341,14 +356,18 @@ def lstm_cell(g4: torch.Tensor, c0: torch.Tensor, h: torch.Tensor, c: torch.Tens
     feature-major, PyTorch's gate order: input, forget, cell, output; overwritten) and the
     previous cell state ``c0`` (``... x H x B``): the new cell state into ``c``, the new
     hidden state into ``h``. The one cell of the LSTM's step, the weighted experts'
-    stacked step and the batched planner's executor."""
+    stacked step and the batched planner's executor (inference only: tensors without
+    gradients). The tanh is NumPy's, on views of the same memory: this machine's PyTorch
+    CPU tanh costs ten times its sigmoid (about 2 ns against 0.2 ns per value), NumPy's
+    vectorized one about as much as the sigmoid; the two agree to float32 rounding."""
     g4[..., :2, :, :].sigmoid_()
     gi, gf, gc, go = g4.unbind(-3)
-    gc.tanh_()
+    cell = gc.numpy()
+    np.tanh(cell, out=cell)
     go.sigmoid_()
     torch.mul(gf, c0, out=c)
     c.addcmul_(gi, gc)
-    torch.tanh(c, out=h)
+    np.tanh(c.numpy(), out=h.numpy())
     h.mul_(go)
 
 
