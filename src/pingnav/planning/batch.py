@@ -503,28 +503,32 @@ def _sparse_gates(
     d1 = tx.shape[0]
     w_in_sh = s0.w_in_sh.view(m, 4 * hh, d1)
     bounds = np.cumsum([0, *sizes])
-    keep = [r.handle.stack.active for r in reqs]  # type: ignore[union-attr]
+    n = m + own
+    keep = np.ones((len(reqs), n), dtype=bool)  # per scheme, the members it keeps
+    for k, r in enumerate(reqs):
+        a = r.handle.stack.active  # type: ignore[union-attr]
+        if a is not None:
+            keep[k] = a
+    owner = np.repeat(np.arange(len(reqs)), sizes)  # per column, its scheme
     parts: list[tuple[int, Any]] = []  # (member, columns: a slice or an index tensor)
     gates: list[torch.Tensor] = []
     for j in range(m):
-        on = [k for k, a in enumerate(keep) if a is None or a[j]]
-        if not on:
+        on = np.flatnonzero(keep[:, j])
+        if not len(on):
             continue
         if len(on) == len(reqs):
             cols: Any = slice(None)
         elif on[-1] - on[0] + 1 == len(on):  # neighbours: one run of columns
             cols = slice(int(bounds[on[0]]), int(bounds[on[-1] + 1]))
         else:
-            cols = torch.from_numpy(
-                np.concatenate([np.arange(bounds[k], bounds[k + 1]) for k in on])
-            )
+            cols = torch.from_numpy(np.flatnonzero(keep[owner, j]))
         g = torch.mm(w_in_sh[j], tx[:, cols])
         g.addmm_(s0.w_hh_sh[j], th[j][:, cols])
         parts.append((j, cols))
         gates.append(g)
     if own:
-        for k, (r, a) in enumerate(zip(reqs, keep, strict=True)):
-            if a is not None and not a[m]:
+        for k, r in enumerate(reqs):
+            if not keep[k, m]:
                 continue
             s = r.handle.stack
             assert s is not None
