@@ -63,6 +63,24 @@ def test_a_trial_is_deterministic_for_its_seed(models: dict[str, object]) -> Non
     assert other["_log"]["true"] != a["_log"]["true"]
 
 
+def test_chained_training_gives_the_same_experts(models: dict[str, object]) -> None:
+    """With the 2 x 100 model to train, the agnostic member and the experts that start
+    from it train as one chain beside it; they are the very models trained in two
+    rounds (the plan without the 2 x 100 model)."""
+    from dataclasses import replace
+
+    import torch
+
+    apart = train_models(replace(SMALL, policies=("navcog", "ping")))
+    assert "agnostic" in models and "agnostic" not in apart
+    assert models["expert_names"] == apart["expert_names"]
+    for a, b in zip(models["experts"], apart["experts"], strict=True):  # type: ignore[call-overload]
+        for (ka, ta), (kb, tb) in zip(
+            a.net.state_dict().items(), b.net.state_dict().items(), strict=True
+        ):
+            assert ka == kb and torch.equal(ta, tb)
+
+
 def test_unknown_policy_is_refused() -> None:
     with pytest.raises(NavigationError, match="unknown policies nope"):
         NavigationConfig(policies=("navcog", "nope"))

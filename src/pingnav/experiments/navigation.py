@@ -437,6 +437,14 @@ def train_job(job: TrainJob) -> Any:
     return m
 
 
+def train_chain(jobs: list[TrainJob]) -> list[Any]:
+    """The trained models of ``jobs`` in order, in one worker: the first is the
+    person-agnostic member, the rest are experts that start from it (the same models as
+    trained apart, :func:`train_job`)."""
+    first = train_job(jobs[0])
+    return [first, *(train_job(replace(j, agnostic=first)) for j in jobs[1:])]
+
+
 def train_models(
     cfg: NavigationConfig,
     progress: Callable[[str], None] | None = None,
@@ -488,8 +496,27 @@ def train_models(
     if progress:
         progress("models")
     runner = runner or LocalRunner(cfg.workers)
-    trained = runner.map(train_job, jobs)
-    by = dict(zip([j.name for j in jobs], trained, strict=True))
+    agn_member = [m for m in first if m.agnostic]
+    if later and jobs[0].name == "agnostic" and len(agn_member) == 1:
+        # the 2 x 100 model takes longer than the agnostic member and all the experts
+        # that start from it one after the other: those go as one chain beside it
+        chain = [j for j in jobs if j.member is not None]
+        chain += [
+            TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m)
+            for m in members
+            if not m.agnostic
+        ]
+        alone = [[j] for j in jobs if j.member is None]
+        done = runner.map(train_chain, [*alone, chain])
+        by = {
+            j.name: mod
+            for part, out in zip([*alone, chain], done, strict=True)
+            for j, mod in zip(part, out, strict=True)
+        }
+        later = False
+    else:
+        trained = runner.map(train_job, jobs)
+        by = dict(zip([j.name for j in jobs], trained, strict=True))
     if later and members:
         agn = next((by[m.name] for m in members if m.agnostic), None)
         if agn is None:  # experts start from an agnostic model that is no member
