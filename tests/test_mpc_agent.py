@@ -375,16 +375,54 @@ def test_silent_first_step_skips_the_rollouts(corridor: tuple[FloorPlan, Route])
     assert d.action == ref.action == SILENCE
     assert d.rows == 0 and ref.rows > 0 and len(d.returns) == 0 and d.predicted_pose is None
     assert math.isnan(d.best_return) and d.sequence.tolist() == far.tolist()
-    # the next decision's time-shifted row is the default, shifted; the random rows are
-    # drawn from the same stream as without the shortcut
-    nxt = np.concatenate([far[1:], [0]])
-    cand, cand_ref = skip.candidates(0, nxt), full.candidates(0, nxt)
-    assert cand[1].tolist() == nxt.tolist()
-    assert np.array_equal(cand[3:], cand_ref[3:])
+    # no previous plan for the next decision; the planner's stream moved on by one
+    # decision's draw, as the rolled-out one's did
+    assert skip.previous is None and full.previous is not None
+    assert skip.rng.bit_generator.state == full.rng.bit_generator.state
     near = np.zeros(cfg.horizon_steps, dtype=np.int64)
     near[cfg.max_shift_steps - 2] = LEFT
     d2 = planner(route, 3, config=cfg).decide(cur, default=near)
     assert not d2.skipped and d2.rows > 0 and len(d2.returns) == cfg.n_candidates
+
+
+def test_silence_certain_from_the_default_head(corridor: tuple[FloorPlan, Route]) -> None:
+    """Silence now is certain from the default's first ``max_shift_steps + 1`` steps
+    when they are silent, the shifted previous plan is silent now and only re-timings are
+    drawn: the decision is then skipped, leaving no previous plan and the random stream
+    where a decision on the full default leaves it (which is skipped too). Anything that
+    could speak now (a word within reach, the previous plan, extra instructions, uniform
+    sampling, the shortcut off) is not certain."""
+    _, route = corridor
+    cfg = MPCConfig(n_candidates=64, default_margin=0.0)
+    reach = cfg.max_shift_steps + 1
+    head = np.zeros(reach, dtype=np.int64)
+    mpc = planner(route, 3, config=cfg)
+    assert mpc.silent_now_certain(head)
+    assert not mpc.silent_now_certain(head[:-1])  # too short to tell
+    near = head.copy()
+    near[-1] = LEFT
+    assert not mpc.silent_now_certain(near)
+    for other in (
+        replace(cfg, p_extra=0.1),
+        replace(cfg, sampling="uniform"),
+        replace(cfg, skip_silent_now=False),
+    ):
+        assert not planner(route, 3, config=other).silent_now_certain(head)
+    mpc.previous = np.array([0, LEFT] + [0] * (cfg.horizon_steps - 2))
+    assert not mpc.silent_now_certain(head)
+    mpc.previous = np.array([LEFT, 0] + [0] * (cfg.horizon_steps - 2))
+    assert mpc.silent_now_certain(head)
+    d = mpc.skip(head)
+    assert d.skipped and d.action == SILENCE and d.rows == 0 and mpc.previous is None
+    assert len(d.sequence) == cfg.horizon_steps and not d.sequence.any()
+    # the full default, decided: skipped too, and the same random stream left behind
+    far = np.zeros(cfg.horizon_steps, dtype=np.int64)
+    far[reach + 3] = LEFT
+    late = planner(route, 3, config=cfg)
+    late.previous = np.array([LEFT, 0] + [0] * (cfg.horizon_steps - 2))
+    full = late.decide(straight_cursor(CORNER_X - 12.0), default=far)
+    assert full.skipped and full.action == SILENCE and late.previous is None
+    assert late.rng.bit_generator.state == mpc.rng.bit_generator.state
 
 
 # ---------------------------------------------------------------------------- determinism
@@ -588,6 +626,29 @@ def guided_walk(
         plan, route, walker, policy, sensors, loc, WalkConfig(max_time_s=max_time_s)
     )
     return log, agent
+
+
+def test_default_cut_short_changes_no_decision(
+    cohort: tuple[FloorPlan, TransitionSet],
+    tiny_model: DynamicsModel,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The agent stops NavCog's default sequence after its first steps where they make
+    silence certain (``MPCPlanner.silent_now_certain``); computing every default in full
+    and letting the planner skip gives the very same walk and decisions."""
+    plan, _ = cohort
+    a, agent_a = guided_walk(plan, tiny_model, "mpc", 5, 70.0)
+    monkeypatch.setattr(MPCPlanner, "silent_now_certain", lambda *_a, **_k: False)
+    b, agent_b = guided_walk(plan, tiny_model, "mpc", 5, 70.0)
+    assert np.array_equal(a.true, b.true) and np.array_equal(a.est, b.est)
+    assert [(e.onset_s, e.instruction) for e in a.events] == [
+        (e.onset_s, e.instruction) for e in b.events
+    ]
+    keys = ("t_s", "action", "skipped", "rows")
+    da = [tuple(d[k] for k in keys) for d in agent_a.decisions]
+    assert da == [tuple(d[k] for k in keys) for d in agent_b.decisions]
+    assert sum(d["skipped"] for d in agent_a.decisions) > 0
+    assert sum(not d["skipped"] for d in agent_a.decisions) > 0
 
 
 def test_mpc_walk_decides_after_the_warm_up_and_is_deterministic(

@@ -55,7 +55,7 @@ from pingnav.mdp.vocabulary import (
     realize,
 )
 from pingnav.planning.batch import StepHandle, Steps, drive, prepare, step_once, warm_start_steps
-from pingnav.planning.mpc import MPCConfig, MPCPlanner
+from pingnav.planning.mpc import Decision, MPCConfig, MPCPlanner
 from pingnav.planning.navcog import NavCogPolicy
 
 MODES = ("navcog", "mpc", "ping")
@@ -83,7 +83,8 @@ class AgentConfig:
     until it is given, NavCog says something newer, or this long has passed [s]."""
     plan_when_default_silent: bool = False
     """Plan also when NavCog's sequence is silent over the whole horizon (else the agent
-    stays silent then, as NavCog would, without a planner call)."""
+    stays silent then, as NavCog would, without rollouts: a skipped decision,
+    :meth:`MPCPlanner.skip`)."""
     defer_updates: bool = False
     """Leave a model update that falls due pending, for the caller to run with
     :meth:`PINGAgent.run_pending_update` (a service runs it after answering, outside the
@@ -359,12 +360,17 @@ class PINGAgent:
         cur = yield from warm_start_steps(
             handle, History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None), self._enc
         )
-        default = yield from self._navcog_sequence(obs, cur, rules, handle)
-        if not default.any() and not self.config.plan_when_default_silent:
-            return None
-        d = yield from self._planner.decide_steps(
-            cur, busy_steps=busy, default=default, handle=handle
-        )
+        # silence now may be certain from the default's first steps (MPCPlanner.skip);
+        # a default silent throughout is silence too, without a planner call
+        early = not self.config.plan_when_default_silent
+        default, whole = yield from self._navcog_sequence(obs, cur, rules, handle, early=early)
+        d: Decision
+        if not whole or (not default.any() and not self.config.plan_when_default_silent):
+            d = self._planner.skip(default)
+        else:
+            d = yield from self._planner.decide_steps(
+                cur, busy_steps=busy, default=default, handle=handle
+            )
         self.decisions.append(
             {
                 "t_s": obs.t_s,
@@ -390,13 +396,22 @@ class PINGAgent:
         )
 
     def _navcog_sequence(
-        self, obs: Observation, cur: Cursor, rules: list[Instruction], handle: StepHandle
-    ) -> Steps[np.ndarray]:
+        self,
+        obs: Observation,
+        cur: Cursor,
+        rules: list[Instruction],
+        handle: StepHandle,
+        *,
+        early: bool = False,
+    ) -> Steps[tuple[np.ndarray, bool]]:
         """What NavCog's rules would say along the model's prediction of the walker under
         them (the default policy's sequence, closed loop): a fork of the rule policy is
         fed the predicted poses as estimates, every decision step, and speaks through a
-        speech channel of its own that starts where the real one is."""
+        speech channel of its own that starts where the real one is. Returned with True
+        (the whole horizon); with ``early``, only its first steps and False as soon as they
+        make the planner's silence now certain (:meth:`MPCPlanner.silent_now_certain`)."""
         n = self.config.mpc.horizon_steps
+        reach = self.config.mpc.max_shift_steps + 1 if early else n + 1
         dt = self.config.dt_s
         twin = self.navcog.fork()
         seq = np.zeros(n, dtype=np.int64)
@@ -408,7 +423,11 @@ class PINGAgent:
             speech.ends_s = max(speech.ends_s, obs.t_s) + first.duration_s()
         c = cur
         floor = int(obs.estimate.floor)
+        planner = self._planner
+        assert planner is not None
         for j in range(1, n):
+            if j == reach and planner.silent_now_certain(seq[:j]):
+                return seq[:j], False
             c = yield from step_once(
                 handle, c, self.vocab[seq[j - 1 : j]], self._enc, features=j < n - 1
             )
@@ -418,7 +437,7 @@ class PINGAgent:
             sp = _first_spoken(said)
             if sp is not None and speech.offer(t, [sp])[0]:
                 seq[j] = nearest_index(sp)
-        return seq
+        return seq, True
 
     def _reward_fn(
         self, x: np.ndarray, y: np.ndarray, h: np.ndarray, floor: np.ndarray

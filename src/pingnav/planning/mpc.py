@@ -92,11 +92,14 @@ class MPCConfig:
     beyond its 95% interval (``docs/engine.md``)."""
     skip_silent_now: bool = True
     """When no candidate speaks at the first step, the action is silence whatever the
-    rollouts would score: they are skipped, and the default policy's sequence (row 0) is
-    taken as the best, the one the next decision shifts (the rollouts would keep it too
-    unless another candidate beat it by ``default_margin``). About half of PING's
+    rollouts would score: they are skipped, and the next decision has no previous plan to
+    shift (it would be about the next decision's own default). About half of PING's
     decisions are of this kind (the default's next word more than ``max_shift_steps``
-    away). False: every decision is rolled out (the reference; ``docs/engine.md``)."""
+    away). Where that is certain from the default's first ``max_shift_steps + 1`` steps
+    (:meth:`MPCPlanner.silent_now_certain`), the agent stops computing the default there
+    (:meth:`MPCPlanner.skip`); every decision takes one random stream
+    (:meth:`MPCPlanner.decision_rng`), so that makes no difference to any decision.
+    False: every decision is rolled out (the reference; ``docs/engine.md``)."""
     default_margin: float = 2.0
     """The default policy's sequence is kept unless another candidate's predicted return
     beats it by this much (reward units: 1 = one step of -1). A model's small errors then
@@ -191,14 +194,16 @@ class MPCPlanner:
                 free_at = j + int(self.dur[out[j]])
         return out
 
-    def random_sequences(self, n: int, busy_steps: int) -> np.ndarray:
-        """``n x L`` random candidates obeying the speech constraint."""
+    def random_sequences(
+        self, n: int, busy_steps: int, rng: np.random.Generator | None = None
+    ) -> np.ndarray:
+        """``n x L`` random candidates obeying the speech constraint, drawn from ``rng``
+        (default: the planner's own)."""
         cfg = self.config
+        g = self.rng if rng is None else rng
         length = cfg.horizon_steps
-        draws = self.rng.random((n, length)) < cfg.p_instruction
-        picks = self.random_actions[
-            self.rng.integers(0, len(self.random_actions), size=(n, length))
-        ]
+        draws = g.random((n, length)) < cfg.p_instruction
+        picks = self.random_actions[g.integers(0, len(self.random_actions), size=(n, length))]
         seqs = np.where(draws, picks, 0)
         seqs[:, : max(0, min(busy_steps, length))] = 0
         # drop instructions that start while an earlier one still plays
@@ -213,19 +218,27 @@ class MPCPlanner:
                 seqs[r, j + 1 : min(e, length)] = 0
         return seqs
 
-    def perturbed_sequences(self, n: int, busy_steps: int, default: np.ndarray) -> np.ndarray:
+    def perturbed_sequences(
+        self,
+        n: int,
+        busy_steps: int,
+        default: np.ndarray,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
         """``n x L`` random re-timings of ``default`` (see ``sampling`` in the module
-        docstring), obeying the speech constraint."""
+        docstring), obeying the speech constraint, drawn from ``rng`` (default: the
+        planner's own)."""
         cfg = self.config
+        g = self.rng if rng is None else rng
         length = cfg.horizon_steps
         pos = np.nonzero(default[:length])[0]
         acts = default[pos]
         lo = min(max(busy_steps, 0), length - 1)
-        shift = self.rng.integers(-cfg.max_shift_steps, cfg.max_shift_steps + 1, (n, len(pos)))
-        keep = self.rng.random((n, len(pos))) >= cfg.p_drop
-        extra = self.rng.random(n) < cfg.p_extra
-        extra_at = self.rng.integers(lo, length, n)
-        extra_act = self.random_actions[self.rng.integers(0, len(self.random_actions), n)]
+        shift = g.integers(-cfg.max_shift_steps, cfg.max_shift_steps + 1, (n, len(pos)))
+        keep = g.random((n, len(pos))) >= cfg.p_drop
+        extra = g.random(n) < cfg.p_extra
+        extra_at = g.integers(lo, length, n)
+        extra_act = self.random_actions[g.integers(0, len(self.random_actions), n)]
         seqs = np.zeros((n, length), dtype=np.int64)
         at = np.clip(pos[None, :] + shift, lo, length - 1)
         rows = np.arange(n)
@@ -251,9 +264,15 @@ class MPCPlanner:
             free_at[start] = j + self.dur[col[start]]
         return out
 
-    def candidates(self, busy_steps: int, default: np.ndarray | None) -> np.ndarray:
+    def candidates(
+        self,
+        busy_steps: int,
+        default: np.ndarray | None,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
         """``C x L`` sequences: the default policy's first (silence when there is none),
-        then the shifted previous best, all silence, and random ones."""
+        then the shifted previous best, all silence, and random ones (drawn from ``rng``,
+        default: the planner's own)."""
         cfg = self.config
         length = cfg.horizon_steps
         d = np.zeros(length, dtype=np.int64)
@@ -266,12 +285,64 @@ class MPCPlanner:
         rows.append(np.zeros(length, dtype=np.int64))  # silence throughout
         n_rand = cfg.n_candidates - len(rows)
         if cfg.sampling == "perturb" and rows[0].any():
-            rand = self.perturbed_sequences(n_rand, busy_steps, rows[0])
+            rand = self.perturbed_sequences(n_rand, busy_steps, rows[0], rng)
         else:
-            rand = self.random_sequences(n_rand, busy_steps)
+            rand = self.random_sequences(n_rand, busy_steps, rng)
         return np.concatenate([np.stack(rows), rand])
 
     # ------------------------------------------------------------------ decide
+    def silent_now_certain(self, head: np.ndarray, busy_steps: int = 0) -> bool:
+        """Whether no candidate can speak at the first step whatever the default policy's
+        sequence holds after ``head`` (its first steps) and whatever is drawn: with
+        ``skip_silent_now``, the decision can then be skipped before the rest of the
+        default is computed (:meth:`skip`). True while speech plays (``busy_steps`` > 0);
+        else when ``head`` covers the first ``max_shift_steps + 1`` steps and is silent
+        there, the shifted previous plan is silent at its first step, and the random
+        candidates are re-timings of the default without extra instructions (``perturb``
+        sampling, ``p_extra`` 0). The caller must not plan when the default is silent
+        throughout (``uniform`` candidates are drawn then; the agent stays silent)."""
+        cfg = self.config
+        if not cfg.skip_silent_now:
+            return False
+        if busy_steps > 0:
+            return True
+        reach = min(cfg.max_shift_steps + 1, cfg.horizon_steps)
+        return (
+            cfg.sampling == "perturb"
+            and cfg.p_extra == 0.0
+            and len(head) >= reach
+            and not np.asarray(head[:reach]).any()
+            and (self.previous is None or len(self.previous) < 2 or self.previous[1] == 0)
+        )
+
+    def decision_rng(self) -> np.random.Generator:
+        """The random stream of one decision: a generator seeded by one draw from the
+        planner's own. Every decision takes one, whether it draws candidates or is
+        skipped (:meth:`skip`), so the planner's stream moves on by one draw a decision
+        whatever the decision computed: a decision skipped before its default was
+        complete leaves the next decisions' candidates as they would have been."""
+        return np.random.default_rng(int(self.rng.integers(0, 2**63 - 1)))
+
+    def skip(self, head: np.ndarray) -> Decision:
+        """A decision that is silence without rollouts: the one :meth:`silent_now_certain`
+        makes certain, or one whose default is silent throughout (the agent does not plan
+        then). Its random stream is taken and left unused (:meth:`decision_rng`), and
+        the next decision has no previous plan, as after a skip in :meth:`decide_steps`.
+        ``sequence``: ``head`` (the default's steps known) padded with silence."""
+        self.decision_rng()
+        seq = np.zeros(self.config.horizon_steps, dtype=np.int64)
+        k = min(len(head), len(seq))
+        seq[:k] = np.asarray(head)[:k]
+        self.previous = None
+        return Decision(
+            action=0,
+            best_return=math.nan,
+            sequence=seq,
+            returns=np.zeros(0),
+            seconds={"candidates": 0.0, "rollout": 0.0, "reward": 0.0, "total": 0.0},
+            skipped=True,
+        )
+
     def decide(
         self, cursor: Cursor, *, busy_steps: int = 0, default: np.ndarray | None = None
     ) -> Decision:
@@ -294,10 +365,11 @@ class MPCPlanner:
         decide together; ``handle``: the model's, when the caller made one already
         (``cursor.state`` then in the executor's layout)."""
         t0 = time.perf_counter()
-        seqs = self.candidates(busy_steps, default)
+        seqs = self.candidates(busy_steps, default, self.decision_rng())
         if self.config.skip_silent_now and not seqs[:, 0].any():
-            # silence now whatever the scores: the default stands as the best sequence
-            self.previous = seqs[0]
+            # silence now whatever the scores; no previous plan for the next decision (as
+            # after skip(): the default shifted is about the next decision's own default)
+            self.previous = None
             dt = time.perf_counter() - t0
             return Decision(
                 action=0,

@@ -65,7 +65,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any
 
 from pingnav.building.graph import CorridorGraph, Endpoint
 from pingnav.building.model import FloorPlan, LinkKind
