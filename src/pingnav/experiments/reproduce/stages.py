@@ -42,13 +42,14 @@ QUICK_COHORT_USERS = 4
 """Users of the quick run's cohort (the last one a guide-dog user, as in the study)."""
 QUICK_ADAPTATION_TEST_USERS = 2
 """Test users of each adaptation stage in the quick run."""
-FULL_ADAPTATION_TEST_USERS = 4
-"""Test users (leave-one-out folds) of each adaptation stage in the full run, of 9: the
-experiment's default (every user) would take about 31 of the 45 minutes."""
-FULL_NAVIGATION_TRIALS = 24
-"""Walkers of the navigation stage in the full run. The evaluation's default, 100, took
-48 minutes on this machine (2 cores, about 27 s per walker and MPC policy), so the full
-reproduction runs 24; ``pingnav experiment navigation`` runs all 100."""
+FULL_ADAPTATION_TEST_USERS: int | None = None
+"""Test users (leave-one-out folds) of each adaptation stage in the full run: None, every
+user (the experiment's default; it was cut to 4 of 9 while every user took about 31 of
+the 45 minutes)."""
+FULL_NAVIGATION_TRIALS = 100
+"""Walkers of the navigation stage in the full run: the evaluation's default, all 100
+(4 to 5 minutes on this machine since the engine's planner shortcuts; it was cut to 24
+when the 100 took 48 minutes)."""
 QUICK_NAVIGATION = {
     "trials": 2,
     "model_updates": 50,
