@@ -5,7 +5,8 @@ sequences of ``horizon_steps`` (40 x 0.5 s = 20 s by default):
 
 1. the sequence the current default policy would produce (given by the caller, e.g.
    NavCog's instruction now and silence after it);
-2. the previous decision's best sequence shifted by one step (silence appended);
+2. the previous decision's best sequence shifted by one step (silence appended; none
+   after a skipped decision);
 3. random sequences, drawn in one of two ways (``sampling``):
 
    - ``perturb`` (the default): random re-timings of the default policy's sequence. Each
