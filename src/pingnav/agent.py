@@ -365,7 +365,7 @@ class PINGAgent:
         early = not self.config.plan_when_default_silent
         default, whole = yield from self._navcog_sequence(obs, cur, rules, handle, early=early)
         d: Decision
-        if not whole or (not default.any() and not self.config.plan_when_default_silent):
+        if not whole or (early and not default.any()):
             d = self._planner.skip(default)
         else:
             d = yield from self._planner.decide_steps(

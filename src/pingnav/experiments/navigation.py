@@ -489,46 +489,40 @@ def train_models(
     if "mpc_agnostic" in needs:
         jobs.append(TrainJob("agnostic", ts, sc_cfg, cfg.seed, cfg.model_updates))
     members = expert_plan(ts, sc_cfg) if "ping" in needs else []
-    # experts that start from the person-agnostic member train after it, in a second round
+    # experts that start from the person-agnostic member train after it (a chain or a round)
     later = sc_cfg.expert_init == "agnostic"
     first = [m for m in members if m.agnostic or not later]
     jobs += [TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m) for m in first]
     if progress:
         progress("models")
     runner = runner or LocalRunner(cfg.workers)
-    agn_member = [m for m in first if m.agnostic]
-    if later and jobs[0].name == "agnostic" and len(agn_member) == 1:
+    # experts that start from the agnostic member: trained once it is
+    after = [
+        TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m)
+        for m in members
+        if later and not m.agnostic
+    ]
+    head = [j for j in jobs if j.member is not None]  # with ``after``: the agnostic member
+    if after and jobs[0].name == "agnostic" and len(head) == 1:
         # the 2 x 100 model takes longer than the agnostic member and all the experts
         # that start from it one after the other: those go as one chain beside it
-        chain = [j for j in jobs if j.member is not None]
-        chain += [
-            TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m)
-            for m in members
-            if not m.agnostic
-        ]
-        alone = [[j] for j in jobs if j.member is None]
-        done = runner.map(train_chain, [*alone, chain])
+        parts = [*([j] for j in jobs if j.member is None), [*head, *after]]
+        done = runner.map(train_chain, parts)
         by = {
             j.name: mod
-            for part, out in zip([*alone, chain], done, strict=True)
+            for part, out in zip(parts, done, strict=True)
             for j, mod in zip(part, out, strict=True)
         }
-        later = False
     else:
-        trained = runner.map(train_job, jobs)
-        by = dict(zip([j.name for j in jobs], trained, strict=True))
-    if later and members:
-        agn = next((by[m.name] for m in members if m.agnostic), None)
-        if agn is None:  # experts start from an agnostic model that is no member
-            from pingnav.personalization.schemes import train_agnostic
+        by = dict(zip([j.name for j in jobs], runner.map(train_job, jobs), strict=True))
+        if after:
+            agn = next((by[m.name] for m in members if m.agnostic), None)
+            if agn is None:  # experts start from an agnostic model that is no member
+                from pingnav.personalization.schemes import train_agnostic
 
-            agn = train_agnostic(ts, sc_cfg)
-        second = [
-            TrainJob(m.name, ts, sc_cfg, m.seed, cfg.model_updates, m, agn)
-            for m in members
-            if not m.agnostic
-        ]
-        by.update(zip([j.name for j in second], runner.map(train_job, second), strict=True))
+                agn = train_agnostic(ts, sc_cfg)
+            second = [replace(j, agnostic=agn) for j in after]
+            by.update(zip([j.name for j in second], runner.map(train_job, second), strict=True))
     if "mpc_agnostic" in needs:
         out["agnostic"] = by["agnostic"]
     if "ping" in needs:

@@ -292,24 +292,21 @@ class MPCPlanner:
         return np.concatenate([np.stack(rows), rand])
 
     # ------------------------------------------------------------------ decide
-    def silent_now_certain(self, head: np.ndarray, busy_steps: int = 0) -> bool:
-        """Whether no candidate can speak at the first step whatever the default policy's
-        sequence holds after ``head`` (its first steps) and whatever is drawn: with
-        ``skip_silent_now``, the decision can then be skipped before the rest of the
-        default is computed (:meth:`skip`). True while speech plays (``busy_steps`` > 0);
-        else when ``head`` covers the first ``max_shift_steps + 1`` steps and is silent
-        there, the shifted previous plan is silent at its first step, and the random
-        candidates are re-timings of the default without extra instructions (``perturb``
-        sampling, ``p_extra`` 0). The caller must not plan when the default is silent
-        throughout (``uniform`` candidates are drawn then; the agent stays silent)."""
+    def silent_now_certain(self, head: np.ndarray) -> bool:
+        """Whether no candidate can speak at the first step (the speaker free now)
+        whatever the default policy's sequence holds after ``head`` (its first steps) and
+        whatever is drawn: with ``skip_silent_now``, the decision can then be skipped
+        before the rest of the default is computed (:meth:`skip`). True when ``head``
+        covers the first ``max_shift_steps + 1`` steps and is silent there, the shifted
+        previous plan is silent at its first step, and the random candidates are
+        re-timings of the default without extra instructions (``perturb`` sampling,
+        ``p_extra`` 0). The caller must not plan when the default is silent throughout
+        (``uniform`` candidates are drawn then; the agent stays silent)."""
         cfg = self.config
-        if not cfg.skip_silent_now:
-            return False
-        if busy_steps > 0:
-            return True
         reach = min(cfg.max_shift_steps + 1, cfg.horizon_steps)
         return (
-            cfg.sampling == "perturb"
+            cfg.skip_silent_now
+            and cfg.sampling == "perturb"
             and cfg.p_extra == 0.0
             and len(head) >= reach
             and not np.asarray(head[:reach]).any()
@@ -334,13 +331,23 @@ class MPCPlanner:
         seq = np.zeros(self.config.horizon_steps, dtype=np.int64)
         k = min(len(head), len(seq))
         seq[:k] = np.asarray(head)[:k]
+        return self._skipped(seq, 0.0)
+
+    def _skipped(self, sequence: np.ndarray, candidates_s: float) -> Decision:
+        """A skipped decision (silence, nothing rolled out) over ``sequence``; the next
+        decision has no previous plan (the default shifted would be about its own)."""
         self.previous = None
         return Decision(
             action=0,
             best_return=math.nan,
-            sequence=seq,
+            sequence=sequence,
             returns=np.zeros(0),
-            seconds={"candidates": 0.0, "rollout": 0.0, "reward": 0.0, "total": 0.0},
+            seconds={
+                "candidates": candidates_s,
+                "rollout": 0.0,
+                "reward": 0.0,
+                "total": candidates_s,
+            },
             skipped=True,
         )
 
@@ -367,19 +374,8 @@ class MPCPlanner:
         (``cursor.state`` then in the executor's layout)."""
         t0 = time.perf_counter()
         seqs = self.candidates(busy_steps, default, self.decision_rng())
-        if self.config.skip_silent_now and not seqs[:, 0].any():
-            # silence now whatever the scores; no previous plan for the next decision (as
-            # after skip(): the default shifted is about the next decision's own default)
-            self.previous = None
-            dt = time.perf_counter() - t0
-            return Decision(
-                action=0,
-                best_return=math.nan,
-                sequence=seqs[0].copy(),
-                returns=np.zeros(0),
-                seconds={"candidates": dt, "rollout": 0.0, "reward": 0.0, "total": dt},
-                skipped=True,
-            )
+        if self.config.skip_silent_now and not seqs[:, 0].any():  # silence now, whatever
+            return self._skipped(seqs[0].copy(), time.perf_counter() - t0)
         c = len(seqs)
         handle = handle or prepare(self.model, member_tolerance=self.config.member_tolerance)
         cur = Cursor(
