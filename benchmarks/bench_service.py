@@ -176,6 +176,7 @@ def main() -> None:
             "round_trip_ms": rtt,
             "service_ms": svc,
             "decision_ms": percentiles(stats.decision_ms),
+            "update_wait_ms": percentiles(stats.update_wait_ms),
             "client_adds_ms": percentiles(
                 [a - b for a, b in zip(stats.latency_ms, stats.service_ms, strict=True)]
             ),

@@ -764,6 +764,88 @@ def test_deferred_updates_decide_as_immediate_ones(cohort: tuple[FloorPlan, Tran
             assert agent is late  # the caller that runs them leaves none
 
 
+class UpdatesApart:
+    """A PING agent whose deferred updates are taken out after the tick they fell due
+    at and run on a twin of the model (as the service runs them beside its decisions),
+    then put in place ``lag`` decisions later; the model each decision used is noted."""
+
+    def __init__(self, agent: PINGAgent, lag: int) -> None:
+        self.agent = agent
+        self.lag = lag
+        self.job: Any = None
+        self.apply_after = 0
+        self.applied_at: list[float] = []
+        self.used: list[Any] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.agent, name)
+
+    def act(self, obs: Any) -> list[Any]:
+        a = self.agent
+        if self.job is not None and len(a.decisions) >= self.apply_after:
+            a.apply_update(self.job)
+            assert a.model is self.job.model
+            self.job = None
+            self.applied_at.append(obs.t_s)
+        n = len(a.decisions)
+        out = a.act(obs)
+        if len(a.decisions) > n:
+            self.used.append(a.model)
+        if a.update_pending:
+            assert self.job is None  # 30 s apart: the last one is in place
+            old = a.model
+            self.job = a.take_pending_update()
+            assert not a.update_pending and self.job.model is not old
+            self.job.run()
+            assert a.model is old  # the agent's own model is not the one updated
+            self.apply_after = len(a.decisions) + self.lag
+        return out
+
+
+def test_updates_run_apart_on_a_twin_decide_as_immediate_ones_once_in_place(
+    cohort: tuple[FloorPlan, TransitionSet],
+) -> None:
+    """An update taken out (``take_pending_update``) and put in place before the next
+    decision decides as one made at once; put in place later, the decisions meanwhile use
+    the model as it was, and the update itself is the same."""
+    plan, ts = cohort
+    scheme = make_scheme("experts", FeatureSpec(), SchemeConfig(expert_updates=20))
+    scheme.pretrain(ts)
+    mpc = MPCConfig(n_candidates=32)
+    now_log, now = guided_walk(plan, copy.deepcopy(scheme), "ping", 6, 65.0, mpc)
+    keys = ("t_walk_s", "accepted", "loss_before", "loss_after")
+    for lag in (0, 4):
+        wrapped: list[UpdatesApart] = []
+
+        def wrap(
+            agent: PINGAgent, lag: int = lag, wrapped: list[UpdatesApart] = wrapped
+        ) -> UpdatesApart:
+            wrapped.append(UpdatesApart(agent, lag))
+            return wrapped[0]
+
+        log, agent = guided_walk(
+            plan, copy.deepcopy(scheme), "ping", 6, 65.0, mpc, defer_updates=True, wrap=wrap
+        )
+        w = wrapped[0]
+        assert len(w.applied_at) >= 1
+        first = [[u[k] for k in keys] for u in agent.updates][:1]
+        assert first == [[u[k] for k in keys] for u in now.updates][:1]
+        same = [(d["t_s"], d["action"], d["return"]) for d in agent.decisions]
+        ref = [(d["t_s"], d["action"], d["return"]) for d in now.decisions]
+        if lag == 0:
+            assert same == ref and len(agent.updates) == len(now.updates)
+            assert [(e.onset_s, e.instruction) for e in log.events] == [
+                (e.onset_s, e.instruction) for e in now_log.events
+            ]
+        else:  # the same up to the update's place, the old model until then
+            t_in = w.applied_at[0]
+            before = [d for d in same if d[0] < t_in]
+            assert before == [d for d in ref if d[0] < t_in]
+            models = {id(m) for m in w.used[: len(before)]}
+            assert len(models) == 1 and w.used[len(before)] is not w.used[0]
+            assert sum(1 for d in agent.decisions if d["t_s"] >= w.applied_at[0]) > 0
+
+
 def test_agent_modes_need_the_right_model(tiny_model: DynamicsModel) -> None:
     with pytest.raises(ValueError, match="needs a dynamics model"):
         PINGAgent(None, AgentConfig(mode="mpc"), np.random.default_rng(0))

@@ -4,6 +4,7 @@ against exploding updates, and checkpoints that survive being killed mid-write."
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import re
@@ -265,6 +266,65 @@ def test_every_scheme_keeps_the_contract_and_its_adapted_state_across_save_load(
     assert same(weights_of(back), weights_of(sc))
     assert same(momentum_of(back), momentum_of(sc))
     assert not same(weights_of(forgetful), weights_of(sc))
+
+
+@pytest.mark.parametrize("name", SCHEME_NAMES)
+def test_a_twin_updates_apart_and_as_the_scheme_itself_would(
+    name: str, pretrained: dict[str, Scheme], sway_adapt: list[list[Segment]]
+) -> None:
+    sc = copy.deepcopy(pretrained[name])  # the fixture is shared with other tests
+    assert sc.update(segment_batch(sway_adapt[0])).accepted  # momentum to carry over
+    x = make_inputs(sc, 2, 5, np.random.default_rng(8))
+    sc.predict_sequence(x)  # fill the caches a twin leaves behind
+    w0, m0, y0 = weights_of(sc), momentum_of(sc), sc.predict_sequence(x)[0]
+    tw = sc.twin()
+    assert type(tw) is type(sc) and same(weights_of(tw), w0) and same(momentum_of(tw), m0)
+    if isinstance(sc, Experts):
+        assert isinstance(tw, Experts)
+        assert all(a is b for a, b in zip(tw.expert_models, sc.expert_models, strict=True))
+        assert tw.combiner is not sc.combiner and tw.new_user is not sc.new_user
+    nxt = segment_batch(sway_adapt[1])
+    assert tw.update(nxt).accepted and tw.n_updates == sc.n_updates + 1
+    assert not same(weights_of(tw), w0)
+    # the scheme itself is untouched: weights, momentum, predictions
+    assert same(weights_of(sc), w0) and same(momentum_of(sc), m0)
+    assert np.array_equal(sc.predict_sequence(x)[0], y0)
+    # and updating it in place with the same batch gives what the twin got
+    assert sc.update(nxt).accepted
+    assert same(weights_of(sc), weights_of(tw)) and same(momentum_of(sc), momentum_of(tw))
+    assert np.array_equal(sc.predict_sequence(x)[0], tw.predict_sequence(x)[0])
+
+
+def test_an_update_trained_in_the_trainer_process_is_the_update_in_place(
+    prior: TransitionSet, experts: list[LSTMModel], sway_adapt: list[list[Segment]]
+) -> None:
+    """The service's trainer (:mod:`pingnav.service.trainer`) updates a twin in its own
+    process; what comes back is the update made in place, over the very same experts
+    (the objects the service's sessions share), and the scheme sent is not touched."""
+    from pingnav.service.trainer import Trainer
+
+    sc = with_experts("experts", prior, experts)
+    assert sc.update(segment_batch(sway_adapt[0])).accepted
+    here = sc.twin()
+    nxt = segment_batch(sway_adapt[1])
+    trainer = Trainer(experts, nice=0)
+    try:
+        sent = sc.twin()
+        w_sent = weights_of(sent)
+        back, rep = trainer.train(sent, nxt)
+        again, _ = trainer.train(back, segment_batch(sway_adapt[2]))  # the worker goes on
+    finally:
+        trainer.close()
+    assert same(weights_of(sent), w_sent)  # the scheme sent stays as it was
+    mine = here.update(nxt)
+    assert rep.accepted == mine.accepted and rep.loss_before == mine.loss_before
+    assert isinstance(back, Experts) and back.n_updates == here.n_updates
+    assert all(a is b for a, b in zip(back.expert_models, experts, strict=True))
+    for k, v in weights_of(here).items():
+        assert np.allclose(weights_of(back)[k], v, rtol=1e-5, atol=1e-7), k
+    for k, v in momentum_of(here).items():
+        assert np.allclose(momentum_of(back)[k], v, rtol=1e-5, atol=1e-7), k
+    assert again.n_updates == here.n_updates + 1 and again.expert_models[0] is experts[0]
 
 
 def test_unfitted_schemes_keep_the_contract_too(tmp_path: Path) -> None:

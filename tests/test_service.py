@@ -406,6 +406,29 @@ def test_ping_profile_persists_and_the_next_session_starts_from_it(ping_server: 
     assert _model_counter(ping_server, u["id"]) == p2["updates"]
 
 
+def _descendants(pid: int) -> list[int]:
+    """The processes under ``pid`` (Linux's /proc)."""
+    out: list[int] = []
+    kids: list[str] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):  # children are listed by thread
+        try:
+            kids += (task / "children").read_text().split()
+        except OSError:
+            pass
+    for k in map(int, kids):
+        out += [k, *_descendants(k)]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, ended but not yet reaped, does not)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    return "\nState:\tZ" not in status
+
+
 def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
     ping_server: Server,
 ) -> None:
@@ -414,25 +437,38 @@ def test_sigkill_mid_walk_then_reconnect_resumes_and_keeps_committed_updates(
     u = user(ping_server.url)
     sid, ws = _stream(ping_server, u["token"], "ping")
     rw = ReplayWalk("route1", 8, "ping")
+
+    def in_db(sql: str, *args: object) -> Any:
+        con = sqlite3.connect(ping_server.db)
+        try:
+            return con.execute(sql, args).fetchone()[0]
+        finally:
+            con.close()
+
+    def committed_updates() -> int:
+        n = in_db("SELECT updates FROM profiles WHERE user_id = ?", u["id"])
+        return 0 if n is None else int(n)
+
     with ws:
         _hello(ws)
-        while rw.walk.t_s < 70.0:  # two model updates (every 30 s of walking)
+        # two model updates (every 30 s of walking), trained beside the decisions: the
+        # walk goes on until the second is in place and committed (at most 20 s more)
+        while rw.walk.t_s < 70.0 or (committed_updates() < 2 and rw.walk.t_s < 90.0):
             ws.send(json.dumps(rw.estimate()))
             rw.apply(json.loads(ws.recv(timeout=60)))
             time.sleep(0.025)  # within the rate limit (50 messages a second)
         ws.send(json.dumps(rw.estimate()))  # in flight when the server dies
+        kids = _descendants(ping_server.proc.pid)
         ping_server.kill()
-    con = sqlite3.connect(ping_server.db)
-    try:
-        committed = con.execute(
-            "SELECT updates FROM profiles WHERE user_id = ?", (u["id"],)
-        ).fetchone()[0]
-        n_ins = con.execute(
-            "SELECT COUNT(*) FROM session_events WHERE session_id = ? AND kind = 'instruction'",
-            (sid,),
-        ).fetchone()[0]
-    finally:
-        con.close()
+    assert kids  # the model updates' trainer process (and multiprocessing's tracker) ...
+    deadline = time.monotonic() + 15.0
+    while any(_alive(k) for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [k for k in kids if _alive(k)]  # ... end by themselves with the server
+    committed = committed_updates()
+    n_ins = in_db(
+        "SELECT COUNT(*) FROM session_events WHERE session_id = ? AND kind = 'instruction'", sid
+    )
     assert committed == 2
     assert n_ins == len(rw.walk.events)  # every instruction given was recorded
     ping_server.start()

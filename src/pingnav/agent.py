@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -62,6 +63,9 @@ MODES = ("navcog", "mpc", "ping")
 
 Logged = tuple[tuple[float, float, float, int], int]
 """A logged estimate (x, y, heading [rad], floor) and the vocabulary index said at it."""
+
+Trainer = Callable[[DynamicsModel, Any], tuple[DynamicsModel, Any]]
+"""Trains a model on a batch elsewhere: ``(model, batch) -> (trained model, report)``."""
 
 
 @dataclass(frozen=True)
@@ -210,6 +214,34 @@ class PINGAgent:
         self._update_model(*due)
         return True
 
+    def take_pending_update(self) -> ModelUpdate | None:
+        """The model update left pending by ``defer_updates``, taken out to run apart:
+        :meth:`ModelUpdate.run` (in any thread) updates a twin of the model
+        (:meth:`~pingnav.personalization.base.Scheme.twin`: its own trainable parts, the
+        experts shared) while this agent goes on deciding with its model as it is, until
+        :meth:`apply_update` puts the twin in its place. A caller that takes an update
+        applies it before it takes the next (updates build on each other, in order).
+        None when no update is pending."""
+        due, self._update_due = self._update_due, None
+        if due is None:
+            return None
+        assert self.model is not None
+        return ModelUpdate(self, self.model.twin(), *due)  # type: ignore[attr-defined]
+
+    def apply_update(self, update: ModelUpdate) -> None:
+        """Put the model that ``update`` trained (after :meth:`ModelUpdate.run`) in
+        place of this agent's: its next decision uses it, the update is logged in
+        :attr:`updates` and :attr:`update_batches`."""
+        if update.agent is not self or not update.ran:
+            raise ValueError("apply_update takes an update of this agent, after it ran")
+        if update.result is None:  # nothing to learn: the model stays as it is
+            return
+        self.model = update.model
+        if self._planner is not None:
+            self._planner.model = update.model
+        self.update_batches.append(update.result[0])
+        self.updates.append(update.result[1])
+
     @property
     def update_pending(self) -> bool:
         """Whether a model update waits for :meth:`run_pending_update`."""
@@ -297,6 +329,22 @@ class PINGAgent:
 
     def _update_model(self, logged: list[Logged], t_walk_s: float) -> None:
         assert self.model is not None
+        done = self._train(self.model, logged, t_walk_s)
+        if done is not None:
+            self.update_batches.append(done[1])
+            self.updates.append(done[2])
+
+    def _train(
+        self,
+        model: DynamicsModel,
+        logged: list[Logged],
+        t_walk_s: float,
+        train: Trainer | None = None,
+    ) -> tuple[DynamicsModel, Any, dict[str, Any]] | None:
+        """Update ``model`` on the estimates ``logged`` (due at walking time ``t_walk_s``)
+        in place, or with ``train(model, batch)`` (which returns the updated model and its
+        report, e.g. trained in another process): the updated model, the batch and the
+        record of the update, or None when there was nothing to learn."""
         runs = _same_floor_runs(logged)
         segs = []
         for run in runs:
@@ -304,24 +352,25 @@ class PINGAgent:
                 continue
             p = np.array([q[0][:3] for q in run])
             acts = self.vocab[np.array([q[1] for q in run])]
-            segs.append(make_segment(p, acts, run[0][0][3], self.model.spec, self._enc))
+            segs.append(make_segment(p, acts, run[0][0][3], model.spec, self._enc))
         if not segs:
-            return
+            return None
         from pingnav.personalization.schemes import segment_batch
 
         batch = segment_batch(segs)
-        self.update_batches.append(batch)
-        rep = self.model.update(batch)  # type: ignore[attr-defined]
-        self.updates.append(
-            {
-                "t_walk_s": t_walk_s,
-                "accepted": rep.accepted,
-                "loss_before": rep.loss_before,
-                "loss_after": rep.loss_after,
-                "reason": rep.reason,
-                "ms": rep.seconds * 1000.0,
-            }
-        )
+        if train is None:
+            rep = model.update(batch)  # type: ignore[attr-defined]
+        else:
+            model, rep = train(model, batch)
+        record = {
+            "t_walk_s": t_walk_s,
+            "accepted": rep.accepted,
+            "loss_before": rep.loss_before,
+            "loss_after": rep.loss_after,
+            "reason": rep.reason,
+            "ms": rep.seconds * 1000.0,
+        }
+        return model, batch, record
 
     def _decide(self, obs: Observation, rules: list[Instruction]) -> Steps[Instruction | None]:
         assert self.model is not None and self._planner is not None
@@ -446,6 +495,37 @@ class PINGAgent:
             x, y, h, floor, np.full(len(x), self._next_wp, dtype=np.int64)
         )
         return r
+
+
+class ModelUpdate:
+    """A PING agent's model update taken out to run apart
+    (:meth:`PINGAgent.take_pending_update`): :meth:`run` trains :attr:`model`, a twin of
+    the agent's model, on the estimates logged for it; :meth:`PINGAgent.apply_update`
+    then puts it in place."""
+
+    def __init__(
+        self, agent: PINGAgent, model: DynamicsModel, logged: list[Logged], t_walk_s: float
+    ) -> None:
+        self.agent = agent
+        self.model = model
+        self.logged = logged
+        self.t_walk_s = t_walk_s
+        self.ran = False
+        self.result: tuple[Any, dict[str, Any]] | None = None
+        """The batch and the record of the update (None: nothing to learn)."""
+
+    def run(self, train: Trainer | None = None) -> None:
+        """Train the twin (it touches neither the agent nor its model: any thread), in
+        place or with ``train(model, batch)``, which returns the trained model and its
+        :class:`~pingnav.personalization.base.UpdateReport` (e.g. from another process:
+        :class:`pingnav.service.trainer.Trainer`)."""
+        if self.ran:
+            raise ValueError("this model update already ran")
+        done = self.agent._train(self.model, self.logged, self.t_walk_s, train)
+        if done is not None:
+            self.model, batch, record = done
+            self.result = (batch, record)
+        self.ran = True
 
 
 def _first_spoken(out: list[Instruction]) -> Instruction | None:

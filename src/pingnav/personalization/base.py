@@ -359,6 +359,25 @@ class Scheme(DynamicsModel):
         self.n_updates += 1
         return UpdateReport(True, before, after, "", time.perf_counter() - t0)
 
+    def twin(self) -> Scheme:
+        """A copy that an update can change apart from this scheme (in another thread,
+        while this one goes on predicting): its own trainable modules, optimizer state,
+        units and counters; what no update changes (:meth:`_frozen`, e.g. the experts)
+        shared, caches (:attr:`_caches`) left behind."""
+        memo: dict[int, Any] = {id(m): m for m in self._frozen()}
+        for name in self._caches:
+            value = getattr(self, name)
+            if value is not None:
+                memo[id(value)] = None
+        return copy.deepcopy(self, memo)
+
+    _caches: ClassVar[tuple[str, ...]] = ()
+    """Attributes that hold caches, which a :meth:`twin` starts without (None)."""
+
+    def _frozen(self) -> list[object]:
+        """The parts no update changes, which a :meth:`twin` shares."""
+        return []
+
     # -------------------------------------------------------------- (de)serialization
     def config_dict(self) -> dict[str, Any]:
         return {"scheme": asdict(self.config), **self.extra_config()}

@@ -125,6 +125,11 @@ class Experts(Scheme):
         return {"seconds": time.perf_counter() - t0, "experts": names}
 
     # ------------------------------------------------------------------ model
+    _caches = ("_stack", "_stack_last", "_cached", "_batch_loss")
+
+    def _frozen(self) -> list[object]:
+        return list(self.expert_models)
+
     def trainable(self) -> list[nn.Parameter]:
         ps = list(self.combiner.parameters())
         if self.with_new_user:

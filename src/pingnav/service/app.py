@@ -37,14 +37,15 @@ from pingnav.service.batcher import Batcher, Gatherer
 from pingnav.service.config import ServiceConfig, ServiceError, default_db_url
 from pingnav.service.guide import Guide, event_record, run_alone
 from pingnav.service.protocol import AppEvent, BadMessage, parse
+from pingnav.service.trainer import Trainer
 
 POLICIES = ("ping", "navcog")
 
-UPDATE_THREADS = 2
-"""Threads that run the sessions' model updates. Two on this 2-core machine: when 50
-walks start together their first updates queue, and a second thread halved the tail (p99
-1483 to 836 ms) and also lowered it when the walks start one by one (147 to 81 ms);
-``docs/service.md``. One per update at once took up to 3 s each."""
+UPDATE_THREADS = 1
+"""Threads that run the sessions' model updates (or hand them to the trainer process).
+Two helped while decisions awaited their session's update (p99 1483 to 836 ms at 50
+walks starting together); since the decisions no longer wait, one is best: a second
+update at once only takes the decisions' processor time (``docs/service.md``)."""
 
 
 # ---------------------------------------------------------------------------- bodies
@@ -91,8 +92,11 @@ class Live:
     bucket: float = 0.0
     bucket_t: float = field(default_factory=time.monotonic)
     update: asyncio.Future[None] | None = None
-    """The agent's model update running after the answer it fell due at (awaited before
-    the session's next decision or its end)."""
+    """The agent's model update running after the answer it fell due at (see
+    :meth:`Service.start_update`)."""
+    update_job: Any = None
+    """The update's :class:`~pingnav.agent.ModelUpdate` (None when it runs on the
+    agent's own model: ``await_updates``)."""
 
 
 class Service:
@@ -120,8 +124,12 @@ class Service:
         self.updater = ThreadPoolExecutor(
             max_workers=UPDATE_THREADS, thread_name_prefix="pingnav-update"
         )
-        """The threads the sessions' model updates run in (beside the batch of decisions,
-        not in it; each session's update is its own, so their order does not matter)."""
+        """The thread the sessions' model updates run in, or are sent to :attr:`trainer`
+        from (beside the batch of decisions, not in it; each session's update is its own,
+        so their order does not matter)."""
+        self.trainer: Trainer | None = None
+        """The process PING's model updates are trained in (see
+        :mod:`pingnav.service.trainer`); None with ``await_updates`` or without experts."""
 
     # -------------------------------------------------------------- start
     def load(self, say: Any = print) -> None:
@@ -135,6 +143,8 @@ class Service:
             self.plans[Path(spec).stem] = plan
         if self.config.experts != "none":
             self.models = load_experts(self.config, say)
+            if not self.config.await_updates:
+                self.trainer = Trainer(self.models["experts"])
 
     # -------------------------------------------------------------- users
     def user_of(self, token: str | None) -> str:
@@ -239,27 +249,56 @@ class Service:
         live.bucket -= 1.0
         return True
 
-    def start_update(self, live: Live) -> None:
-        """Run the model update that fell due at the answer just sent, in
-        :attr:`updater`; the session's next decision awaits it (:meth:`await_update`), so
-        it decides with the updated model, as an agent that updates at once; its profile
-        is committed with that decision's commit."""
+    async def start_update(self, live: Live) -> None:
+        """Run the model update that fell due at the answer just sent, beside the
+        decisions. By default on a twin of the model
+        (:meth:`~pingnav.agent.PINGAgent.take_pending_update`), trained in
+        :attr:`trainer`'s process: the session goes on deciding with its model as it
+        was, and the first decision after the update has finished uses the updated one
+        (:meth:`poll_update`), so that no answer waits for a training. With
+        ``await_updates`` on the agent's model itself, in :attr:`updater`'s thread, and
+        the session's next decision awaits it: it decides as an agent that updates at
+        once. Either way the profile is committed with the first commit after the update
+        is in place, and an update still running when the next falls due is awaited
+        first."""
         agent = live.agent
         if agent is None or not agent.update_pending:
             return
+        await self.await_update(live)  # updates build on each other, in order
+        job = None if self.config.await_updates else agent.take_pending_update()
+        trainer = self.trainer
 
         def run() -> None:
             t0 = time.perf_counter()
-            agent.run_pending_update()
+            if job is None:
+                agent.run_pending_update()
+            else:
+                job.run(None if trainer is None else trainer.train)
             self.update_ms.append((time.perf_counter() - t0) * 1000.0)
 
+        live.update_job = job
         live.update = asyncio.get_running_loop().run_in_executor(self.updater, run)
 
     async def await_update(self, live: Live) -> None:
-        """Wait for the session's model update started by :meth:`start_update`."""
+        """Wait for the session's model update started by :meth:`start_update`, and put
+        it in place."""
         if live.update is not None:
             fut, live.update = live.update, None
             await fut
+            self._apply(live)
+
+    def poll_update(self, live: Live) -> None:
+        """Put the session's model update in place if it has finished (else the session
+        decides with its model as it is)."""
+        if live.update is not None and live.update.done():
+            fut, live.update = live.update, None
+            fut.result()  # an update that failed fails here
+            self._apply(live)
+
+    def _apply(self, live: Live) -> None:
+        job, live.update_job = live.update_job, None
+        if job is not None:
+            live.agent.apply_update(job)
 
     def walked_s(self, live: Live) -> float:
         g = live.guide
@@ -473,6 +512,8 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
         await svc.batcher.stop()
         await svc.committer.stop()
         svc.updater.shutdown(wait=True)
+        if svc.trainer is not None:
+            svc.trainer.close()
 
     app = FastAPI(
         title="pingnav guidance service",
@@ -710,12 +751,17 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                     await ws.send_json(e.frame())
                     continue
                 t0 = time.perf_counter()
-                await svc.await_update(live)  # decide with the model updated by now
+                if config.await_updates:
+                    await svc.await_update(live)  # decide with the model updated by now
+                else:
+                    svc.poll_update(live)  # the updated model if it is ready
+                waited_ms = (time.perf_counter() - t0) * 1000.0
                 gen = live.guide.steps(m)
                 frame = run_alone(gen) if live.agent is None else await svc.batcher.submit(gen)
                 ms = (time.perf_counter() - t0) * 1000.0
                 svc.decision_ms.append(ms)
                 frame["decision_ms"] = round(ms, 3)
+                frame["update_wait_ms"] = round(waited_ms, 3)
                 live.unsaved.append(live.guide.record)
                 # committed before the answer is sent (the database's wait off the event
                 # loop): a resume after a crash then knows everything the app was told
@@ -727,7 +773,7 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                 svc.service_ms.append(service_ms)
                 frame["service_ms"] = round(service_ms, 3)
                 await ws.send_text(json.dumps(frame))
-                svc.start_update(live)  # a model update due runs after the answer
+                await svc.start_update(live)  # a model update due runs after the answer
         except WebSocketDisconnect:
             pass
         finally:

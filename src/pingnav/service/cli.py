@@ -37,6 +37,12 @@ import click
 @click.option(
     "--mpc-candidates", default=0, type=int, help="PING planner candidates (0: as --experts)."
 )
+@click.option(
+    "--await-updates",
+    is_flag=True,
+    help="A PING session's next decision waits for its model update (decisions as in the "
+    "simulations); default: it decides with the model as it was until the update is done.",
+)
 def serve(
     host: str,
     port: int,
@@ -46,6 +52,7 @@ def serve(
     cohort_users: int,
     expert_updates: int,
     mpc_candidates: int,
+    await_updates: bool,
 ) -> None:
     """Run the guidance service (OpenAPI page at /docs, live view at /live)."""
     import uvicorn
@@ -60,6 +67,7 @@ def serve(
         cohort_users=cohort_users,
         expert_updates=expert_updates,
         mpc_candidates=mpc_candidates,
+        await_updates=await_updates,
     )
     app = create_app(cfg, say=lambda s: click.echo(s, err=True))
     click.echo(f"pingnav service on http://{host}:{port} (docs /docs, live view /live)", err=True)

@@ -53,6 +53,8 @@ class ReplayStats:
     """Round trip of every estimate to its decision [ms]."""
     decision_ms: list[float] = field(default_factory=list)
     """The service's own decision time of every estimate [ms]."""
+    update_wait_ms: list[float] = field(default_factory=list)
+    """The part of :attr:`decision_ms` that waited for the session's model update [ms]."""
     service_ms: list[float] = field(default_factory=list)
     """The service's time of every estimate, from receiving its frame to sending the
     answer (the decision, its commit, the waits of the service's event loop) [ms]."""
@@ -219,6 +221,7 @@ async def replay_walk(
             stats.latency_ms.append((time.perf_counter() - t0) * 1000.0)
             stats.answered += 1
             stats.decision_ms.append(float(reply.get("decision_ms", 0.0)))
+            stats.update_wait_ms.append(float(reply.get("update_wait_ms", 0.0)))
             stats.service_ms.append(float(reply.get("service_ms", 0.0)))
             stats.walk_s.append(float(msg.get("t_s", math.nan)))
             if "commit_ms" in reply:

@@ -48,6 +48,12 @@ class ServiceConfig:
     """Larger frames are refused with an error frame."""
     batch_window_ms: float = 2.0
     """PING decisions arriving within this long are served together [ms]."""
+    await_updates: bool = False
+    """A PING session's decision after a model update fell due waits for the update (its
+    decisions are then those of an agent that updates at once, as in the simulations);
+    False: the update trains a twin of the model beside the decisions, which use the
+    model as it was until the update is done (a second or so), so that no answer waits
+    for a training."""
     log_every: int = 1
     """A session's log (its estimates with what the policy said, the app's events: what a
     resume after a crash replays) is committed every this many records, before the answer
