@@ -22,8 +22,10 @@ answer sent: the decision, its commit and the service's event-loop waits),
 ``ping``), ``commit_ms`` (the database's; the commits of sessions due together share a
 transaction); ``client_loop_lag_ms``, how late the client's own event loop runs (the
 walkers' walker, sensors and localizer share it: its share of the round trip); the
-server's batches (rounds, largest, decisions served together), transactions and PING
-model updates (run after their answers: count, longest); the machine's load average
+server's batches (rounds, largest, decisions served together, ``late``: past their
+budget), transactions, PING model updates (run beside the decisions: count, longest) and
+PING decisions (``planned``; ``fallback``: NavCog's choice given, the decision's budget
+``--decision-budget-ms`` spent); the machine's load average
 before and after. Targets (issue 16): p99 at most 200 ms for ``ping`` (the decisions of
 concurrent sessions batched), 20 ms for ``navcog``; ``meets_target`` judges the
 service's latency (``service_ms``), the round trip is reported beside it;
@@ -88,7 +90,16 @@ def main() -> None:
         help="the server's --expert-updates (ping; 0: as --experts). The experts' training "
         "length changes what they predict, not the arithmetic of a decision",
     )
+    ap.add_argument(
+        "--decision-budget-ms",
+        type=float,
+        default=150.0,
+        help="the server's --decision-budget-ms (ping; 0: none): a decision not done this "
+        "long after its estimate arrived gives NavCog's choice",
+    )
     args = ap.parse_args()
+    if not 0.0 <= args.decision_budget_ms <= 10_000.0:
+        ap.error("--decision-budget-ms must be within 0-10000")
     if not 0.0 <= args.stagger <= 600.0:
         ap.error("--stagger must be within 0-600 s")
     if not 1 <= args.walkers <= 200 or not 1.0 <= args.seconds <= 600.0:
@@ -108,7 +119,8 @@ def main() -> None:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "pingnav", "serve", "--host", "127.0.0.1",
                  "--port", str(port), "--experts", experts,
-                 "--expert-updates", str(args.expert_updates)],
+                 "--expert-updates", str(args.expert_updates),
+                 "--decision-budget-ms", str(args.decision_budget_ms)],
                 env=env, stdout=fh, stderr=fh,
             )  # fmt: skip
         try:
@@ -185,6 +197,7 @@ def main() -> None:
             "server_batches": health.get("batches", {}),
             "server_commits": health.get("commits", {}),
             "server_updates": health.get("updates", {}),
+            "server_decisions": health.get("decisions", {}),
             "walked_s_mean": round(sum(float(w["duration_s"]) for w in walks) / len(walks), 1),
             "arrived": sum(bool(w["arrived"]) for w in walks),
             "target_p99_ms": target,

@@ -38,6 +38,7 @@ from pingnav.mdp.state import Pose
 from pingnav.mdp.vocabulary import PLANNER_VOCABULARY, encode_vocabulary, index_of
 from pingnav.personalization.schemes import SchemeConfig, make_scheme
 from pingnav.planning.base import Observation
+from pingnav.planning.batch import DeadlineExceeded, execute
 from pingnav.planning.mpc import Decision, MPCConfig, MPCPlanner
 from pingnav.simulation import WalkConfig, WalkLog, run_guided_walk
 
@@ -844,6 +845,73 @@ def test_updates_run_apart_on_a_twin_decide_as_immediate_ones_once_in_place(
             models = {id(m) for m in w.used[: len(before)]}
             assert len(models) == 1 and w.used[len(before)] is not w.used[0]
             assert sum(1 for d in agent.decisions if d["t_s"] >= w.applied_at[0]) > 0
+
+
+class LateAt:
+    """Drives an agent's ``act_steps`` alone, throwing ``DeadlineExceeded`` in at the
+    ``at``-th model request of each tick (as the service's batcher does once a decision's
+    budget is spent); what NavCog's rules said at each tick is noted."""
+
+    def __init__(self, agent: PINGAgent, at: int) -> None:
+        self.agent = agent
+        self.at = at
+        self.navcog_said: list[Instruction] = []
+        act = agent.navcog.act
+
+        def noted(obs: Any) -> list[Instruction]:
+            out = act(obs)
+            self.navcog_said += out
+            return out
+
+        agent.navcog.act = noted  # type: ignore[method-assign]
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.agent, name)
+
+    def act(self, obs: Any) -> list[Any]:
+        gen = self.agent.act_steps(obs)
+        try:
+            req = next(gen)
+            n = 1
+            while True:
+                if n == self.at:
+                    req = gen.throw(DeadlineExceeded())
+                else:
+                    req = gen.send(execute([req])[0])
+                n += 1
+        except StopIteration as stop:
+            out: list[Any] = stop.value
+            return out
+
+
+def test_a_decision_past_its_deadline_gives_navcogs_choice(
+    cohort: tuple[FloorPlan, TransitionSet], tiny_model: DynamicsModel
+) -> None:
+    """Told at its first request that its answer is due, every decision is a fallback:
+    the agent then says only what NavCog's rules said, and nothing the planner would
+    have chosen; told late in the planning (in the rollouts), the decisions that got that
+    far fall back, the shorter ones (skipped: silence certain) are made as usual, and
+    every decision takes one random stream either way."""
+    plan, _ = cohort
+    for at in (1, 60):
+        wrapped: list[LateAt] = []
+
+        def wrap(agent: PINGAgent, at: int = at, wrapped: list[LateAt] = wrapped) -> LateAt:
+            wrapped.append(LateAt(agent, at))
+            return wrapped[0]
+
+        log, agent = guided_walk(plan, tiny_model, "mpc", 5, 70.0, wrap=wrap)
+        fell = [d for d in agent.decisions if d["fallback"]]
+        assert agent._planner is not None
+        assert agent._planner.draws == len(agent.decisions) > 20
+        assert all(math.isnan(d["return"]) and d["predicted"] is None for d in fell)
+        said = [e.instruction for e in log.events if e.onset_s >= 30.0]
+        if at == 1:
+            assert len(fell) == len(agent.decisions)
+            assert said and all(i in wrapped[0].navcog_said for i in said)
+        else:
+            assert 0 < len(fell) < len(agent.decisions)
+            assert all(d["skipped"] for d in agent.decisions if not d["fallback"])
 
 
 def test_agent_modes_need_the_right_model(tiny_model: DynamicsModel) -> None:

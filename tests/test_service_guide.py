@@ -1,13 +1,19 @@
 """The service's guide in-process (no server): a session resumed from its log goes on as
-if it had never stopped, and a re-sent estimate gets the same answer."""
+if it had never stopped, and a re-sent estimate gets the same answer; the batcher tells a
+computation past its deadline to answer at once."""
 
 from __future__ import annotations
 
 import json
+import time
+from collections.abc import Generator
 from typing import Any
 
-from pingnav.planning.batch import drive
+import numpy as np
+
+from pingnav.planning.batch import DeadlineExceeded, FeaturesRequest, drive
 from pingnav.planning.navcog import NavCogPolicy
+from pingnav.service.batcher import serve_lockstep
 from pingnav.service.client import ReplayWalk
 from pingnav.service.guide import Guide, event_record
 from pingnav.service.protocol import Estimate
@@ -84,3 +90,35 @@ def test_an_estimate_sent_again_gets_the_same_answer() -> None:
     resumed.replay(log)
     again = resumed.repeat_of(est)
     assert again is not None and again["instructions"] == frame["instructions"]
+
+
+def _features(x: Any, y: Any, heading_rad: Any, floor: Any) -> Any:
+    time.sleep(0.01)  # a round takes at least 10 ms
+    return np.zeros((len(x), 2))
+
+
+def _computation(rounds: int, seen: list[str]) -> Generator[Any, Any, str]:
+    """A batchable computation of ``rounds`` requests that answers "late" when told to."""
+    one = np.zeros(1)
+    try:
+        for _ in range(rounds):
+            yield FeaturesRequest(_features, one, one, one, one.astype(int))
+    except DeadlineExceeded:
+        seen.append("told")
+        return "late"
+    return "done"
+
+
+def test_a_computation_past_its_deadline_is_told_to_answer_and_the_others_go_on() -> None:
+    seen: list[str] = []
+    now = time.perf_counter()
+    jobs = [
+        (_computation(3, seen), None),  # no deadline
+        (_computation(50, seen), now + 0.05),  # 50 rounds of 10 ms: past it after ~5
+        (_computation(4, seen), now + 60.0),  # done long before its deadline
+        (_computation(50, seen), now - 1.0),  # already late: told before its first answer
+    ]
+    out, late = serve_lockstep(jobs)
+    assert out == [(True, "done"), (True, "late"), (True, "done"), (True, "late")]
+    assert late == 2 and seen == ["told", "told"]
+    assert time.perf_counter() - now < 0.05 + 0.5  # late by about one round, not 45 rounds

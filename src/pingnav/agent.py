@@ -55,7 +55,15 @@ from pingnav.mdp.vocabulary import (
     next_floor,
     realize,
 )
-from pingnav.planning.batch import StepHandle, Steps, drive, prepare, step_once, warm_start_steps
+from pingnav.planning.batch import (
+    DeadlineExceeded,
+    StepHandle,
+    Steps,
+    drive,
+    prepare,
+    step_once,
+    warm_start_steps,
+)
 from pingnav.planning.mpc import Decision, MPCConfig, MPCPlanner
 from pingnav.planning.navcog import NavCogPolicy
 
@@ -198,7 +206,12 @@ class PINGAgent:
         logged estimates and instructions, NavCog's pending utterance), but the planner is
         not asked (its decision is the spoken instruction of ``said``) and a model update
         that falls due only starts the next update's data (the update was made then). No
-        model request is made."""
+        model request is made.
+
+        A driver whose answer is due may throw
+        :class:`~pingnav.planning.batch.DeadlineExceeded` into it at a request: the
+        decision in progress is then NavCog's choice of the moment (its utterance pending,
+        or silence), logged with ``fallback`` (:meth:`MPCPlanner.fallback`)."""
         self._replay = said
         try:
             return (yield from self._act_steps(obs))
@@ -405,20 +418,30 @@ class PINGAgent:
         if busy > 0:  # speech is playing: silence is the only action, nothing to plan
             return None
         t0 = time.perf_counter()
-        handle = prepare(self.model, member_tolerance=self.config.mpc.member_tolerance)
-        cur = yield from warm_start_steps(
-            handle, History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None), self._enc
-        )
-        # silence now may be certain from the default's first steps (MPCPlanner.skip);
-        # a default silent throughout is silence too, without a planner call
-        early = not self.config.plan_when_default_silent
-        default, whole = yield from self._navcog_sequence(obs, cur, rules, handle, early=early)
+        draws = self._planner.draws
         d: Decision
-        if not whole or (early and not default.any()):
-            d = self._planner.skip(default)
-        else:
-            d = yield from self._planner.decide_steps(
-                cur, busy_steps=busy, default=default, handle=handle
+        try:
+            handle = prepare(self.model, member_tolerance=self.config.mpc.member_tolerance)
+            cur = yield from warm_start_steps(
+                handle,
+                History(p, a, np.array([p[0, 0, 2]]), np.array([e.floor]), None),
+                self._enc,
+            )
+            # silence now may be certain from the default's first steps (MPCPlanner.skip);
+            # a default silent throughout is silence too, without a planner call
+            early = not self.config.plan_when_default_silent
+            default, whole = yield from self._navcog_sequence(obs, cur, rules, handle, early=early)
+            if not whole or (early and not default.any()):
+                d = self._planner.skip(default)
+            else:
+                d = yield from self._planner.decide_steps(
+                    cur, busy_steps=busy, default=default, handle=handle
+                )
+        except DeadlineExceeded:  # the answer is due: NavCog's choice of the moment
+            first = _first_spoken(rules)
+            d = self._planner.fallback(
+                nearest_index(first) if first is not None else 0,
+                drawn=self._planner.draws > draws,
             )
         self.decisions.append(
             {
@@ -428,6 +451,7 @@ class PINGAgent:
                 "rows": d.rows,
                 "predicted": d.predicted_pose,
                 "skipped": d.skipped,
+                "fallback": d.fallback,
                 "total": time.perf_counter() - t0,
             }
         )

@@ -281,6 +281,12 @@ Steps = Generator[Request, Any, T]
 """A computation that yields requests and returns a ``T``."""
 
 
+class DeadlineExceeded(Exception):
+    """Thrown into a computation (``gen.throw``) by a driver whose answer is due: the
+    computation gives at once the answer it can give without further requests (a PING
+    agent: NavCog's choice of the moment, :meth:`~pingnav.agent.PINGAgent.act_steps`)."""
+
+
 def drive(gen: Steps[T]) -> T:
     """Run ``gen`` alone, serving each request as it comes."""
     try:

@@ -142,6 +142,9 @@ class Decision:
     """No candidate spoke at the first step, so nothing was rolled out
     (``MPCConfig.skip_silent_now``): ``best_return`` is NaN, ``returns`` empty and
     ``predicted_pose`` None."""
+    fallback: bool = False
+    """The answer was due before the planning was done (:meth:`MPCPlanner.fallback`):
+    the action is the default policy's of the moment, nothing was scored."""
 
 
 class MPCPlanner:
@@ -170,6 +173,8 @@ class MPCPlanner:
         self.features_fn = features_fn
         self.config = config
         self.rng = rng
+        self.draws = 0
+        """Random streams taken so far (:meth:`decision_rng`)."""
         self.previous: np.ndarray | None = None
         self.discount = config.gamma ** np.arange(config.horizon_steps)
         self.random_actions = (
@@ -319,6 +324,7 @@ class MPCPlanner:
         skipped (:meth:`skip`), so the planner's stream moves on by one draw a decision
         whatever the decision computed: a decision skipped before its default was
         complete leaves the next decisions' candidates as they would have been."""
+        self.draws += 1
         return np.random.default_rng(int(self.rng.integers(0, 2**63 - 1)))
 
     def skip(self, head: np.ndarray) -> Decision:
@@ -332,6 +338,24 @@ class MPCPlanner:
         k = min(len(head), len(seq))
         seq[:k] = np.asarray(head)[:k]
         return self._skipped(seq, 0.0)
+
+    def fallback(self, action: int, *, drawn: bool) -> Decision:
+        """A decision whose answer was due before its planning was done: ``action`` (the
+        default policy's of the moment) without scores. The next decision has no previous
+        plan, as after a skip. ``drawn``: whether the interrupted decision already took its
+        random stream (:meth:`decision_rng`); else it is taken now, one per decision."""
+        if not drawn:
+            self.decision_rng()
+        self.previous = None
+        seq = np.zeros(self.config.horizon_steps, dtype=np.int64)
+        seq[0] = action
+        return Decision(
+            action=int(action),
+            best_return=math.nan,
+            sequence=seq,
+            returns=np.zeros(0),
+            fallback=True,
+        )
 
     def _skipped(self, sequence: np.ndarray, candidates_s: float) -> Decision:
         """A skipped decision (silence, nothing rolled out) over ``sequence``; the next

@@ -120,6 +120,10 @@ class Service:
         """Every estimate from its frame's receipt to its answer's send [ms]: the decision,
         its commit and the event loop's waits."""
         self.update_ms: list[float] = []
+        self.planned = 0
+        """PING planner decisions made so far."""
+        self.fallbacks = 0
+        """Of them, those that gave NavCog's choice, their budget spent."""
         """Every PING model update, run after its estimate's answer [ms]."""
         self.updater = ThreadPoolExecutor(
             max_workers=UPDATE_THREADS, thread_name_prefix="pingnav-update"
@@ -248,6 +252,15 @@ class Service:
             return False
         live.bucket -= 1.0
         return True
+
+    def count_decisions(self, decisions: list[dict[str, Any]], frame: dict[str, Any]) -> None:
+        """Count the planner's ``decisions`` of one frame; the frame says ``fallback``
+        when one of them gave NavCog's choice, its budget spent."""
+        fell = sum(1 for d in decisions if d.get("fallback"))
+        self.planned += len(decisions)
+        self.fallbacks += fell
+        if fell:
+            frame["fallback"] = True
 
     async def start_update(self, live: Live) -> None:
         """Run the model update that fell due at the answer just sent, beside the
@@ -533,9 +546,12 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
     @app.get("/v1/health")
     async def health() -> dict[str, Any]:
         """200 once the service is ready (maps and experts loaded); ``batches``: the PING
-        decisions served together so far (rounds, the largest batch, decisions served);
+        decisions served together so far (rounds, the largest batch, decisions served,
+        those past their budget: ``late``);
         ``commits``: the sessions' commits and the transactions they were written in;
-        ``updates``: the PING model updates run (after their answers) and the longest [ms]."""
+        ``updates``: the PING model updates run (after their answers) and the longest [ms];
+        ``decisions``: PING's planner decisions, and those of them that gave NavCog's
+        choice because their budget was spent (``fallback``, ``decision_budget_ms``)."""
         return {
             "status": "ok",
             "ping": svc.models is not None,
@@ -546,7 +562,9 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                 "rounds": svc.batcher.rounds,
                 "largest": svc.batcher.largest,
                 "served": svc.batcher.served,
+                "late": svc.batcher.late,
             },
+            "decisions": {"planned": svc.planned, "fallback": svc.fallbacks},
             "updates": {
                 "count": len(svc.update_ms),
                 "max_ms": round(max(svc.update_ms), 3) if svc.update_ms else None,
@@ -757,7 +775,13 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                     svc.poll_update(live)  # the updated model if it is ready
                 waited_ms = (time.perf_counter() - t0) * 1000.0
                 gen = live.guide.steps(m)
-                frame = run_alone(gen) if live.agent is None else await svc.batcher.submit(gen)
+                if live.agent is None:
+                    frame = run_alone(gen)
+                else:
+                    budget = config.decision_budget_ms / 1000.0
+                    n_dec = len(live.agent.decisions)
+                    frame = await svc.batcher.run(gen, t_recv + budget if budget > 0 else None)
+                    svc.count_decisions(live.agent.decisions[n_dec:], frame)
                 ms = (time.perf_counter() - t0) * 1000.0
                 svc.decision_ms.append(ms)
                 frame["decision_ms"] = round(ms, 3)

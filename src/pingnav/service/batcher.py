@@ -9,15 +9,20 @@ one worker thread, so that the event loop keeps serving the sockets meanwhile.
 generator that yields model requests and returns its answer); a gathering is stepped in
 lockstep, round after round, every pending request handed to
 :func:`pingnav.planning.batch.execute` at once (compatible requests in one model call).
+A computation may come with a deadline: once it has passed, the computation is told to
+answer at once (:class:`~pingnav.planning.batch.DeadlineExceeded`; a PING decision then
+falls back on NavCog's choice), so that an answer is late by at most one round.
 """
 
 from __future__ import annotations
 
 import asyncio
+import math
+import time
 from collections.abc import Callable, Generator
 from typing import Any, Generic, TypeVar
 
-from pingnav.planning.batch import execute
+from pingnav.planning.batch import DeadlineExceeded, execute
 
 J = TypeVar("J")
 
@@ -85,21 +90,50 @@ class Gatherer(Generic[J]):
                     fut.set_exception(value)
 
 
-class Batcher(Gatherer[Generator[Any, Any, Any]]):
+Job = tuple[Generator[Any, Any, Any], float | None]
+"""A computation and its deadline (``time.perf_counter()`` seconds; None: none)."""
+
+
+class Batcher(Gatherer[Job]):
     """Lockstep execution of the computations submitted from the event loop."""
 
     def __init__(self, window_s: float) -> None:
-        super().__init__(serve_lockstep, window_s)
+        super().__init__(self._serve, window_s)
+        self.late = 0
+        """Computations whose deadline passed before they were done (see
+        :func:`serve_lockstep`)."""
+
+    async def run(self, gen: Generator[Any, Any, Any], deadline: float | None = None) -> Any:
+        """The value of ``gen``, computed with the other sessions' computations; past
+        ``deadline`` it is told to answer at once."""
+        return await self.submit((gen, deadline))
+
+    def _serve(self, jobs: list[Job]) -> list[tuple[bool, Any]]:
+        out, late = serve_lockstep(jobs)
+        self.late += late
+        return out
 
 
-def serve_lockstep(gens: list[Generator[Any, Any, Any]]) -> list[tuple[bool, Any]]:
-    """Run every computation of ``gens`` to its end, their requests served together
-    round by round. Returns ``(True, value)`` or ``(False, exception)`` per computation."""
+def serve_lockstep(jobs: list[Job]) -> tuple[list[tuple[bool, Any]], int]:
+    """Run every computation of ``jobs`` to its end, their requests served together
+    round by round. A computation still making requests when its deadline has passed
+    gets :class:`~pingnav.planning.batch.DeadlineExceeded` thrown in instead of its next
+    answer (it answers with what it can give at once). Returns ``(True, value)`` or
+    ``(False, exception)`` per computation, and how many were told so."""
+    gens = [g for g, _ in jobs]
+    deadlines = [math.inf if d is None else d for _, d in jobs]
     out: list[tuple[bool, Any]] = [(False, None)] * len(gens)
     pending: dict[int, Any] = {}
+    late: set[int] = set()
     for k, g in enumerate(gens):
-        _advance(k, g, None, True, pending, out)
+        _advance(k, g, None, "first", pending, out)
     while pending:
+        now = time.perf_counter()
+        for k in [k for k in pending if now >= deadlines[k]]:
+            late.add(k)
+            _advance(k, gens[k], None, "late", pending, out)
+        if not pending:
+            break
         keys = list(pending)
         try:
             answers = execute([pending[k] for k in keys])
@@ -109,20 +143,25 @@ def serve_lockstep(gens: list[Generator[Any, Any, Any]]) -> list[tuple[bool, Any
                 del pending[k]
             break
         for k, answer in zip(keys, answers, strict=True):
-            _advance(k, gens[k], answer, False, pending, out)
-    return out
+            _advance(k, gens[k], answer, "send", pending, out)
+    return out, len(late)
 
 
 def _advance(
     k: int,
     gen: Generator[Any, Any, Any],
     answer: Any,
-    first: bool,
+    how: str,
     pending: dict[int, Any],
     out: list[tuple[bool, Any]],
 ) -> None:
     try:
-        pending[k] = next(gen) if first else gen.send(answer)
+        if how == "first":
+            pending[k] = next(gen)
+        elif how == "late":
+            pending[k] = gen.throw(DeadlineExceeded())
+        else:
+            pending[k] = gen.send(answer)
     except StopIteration as stop:
         pending.pop(k, None)
         out[k] = (True, stop.value)

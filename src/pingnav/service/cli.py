@@ -38,6 +38,14 @@ import click
     "--mpc-candidates", default=0, type=int, help="PING planner candidates (0: as --experts)."
 )
 @click.option(
+    "--decision-budget-ms",
+    default=150.0,
+    show_default=True,
+    type=click.FloatRange(min=0.0),
+    help="A PING decision not done this long after its estimate arrived gives NavCog's "
+    "choice of the moment instead (0: no budget).",
+)
+@click.option(
     "--await-updates",
     is_flag=True,
     help="A PING session's next decision waits for its model update (decisions as in the "
@@ -52,6 +60,7 @@ def serve(
     cohort_users: int,
     expert_updates: int,
     mpc_candidates: int,
+    decision_budget_ms: float,
     await_updates: bool,
 ) -> None:
     """Run the guidance service (OpenAPI page at /docs, live view at /live)."""
@@ -67,6 +76,7 @@ def serve(
         cohort_users=cohort_users,
         expert_updates=expert_updates,
         mpc_candidates=mpc_candidates,
+        decision_budget_ms=decision_budget_ms,
         await_updates=await_updates,
     )
     app = create_app(cfg, say=lambda s: click.echo(s, err=True))

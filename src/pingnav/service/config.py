@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +49,11 @@ class ServiceConfig:
     """Larger frames are refused with an error frame."""
     batch_window_ms: float = 2.0
     """PING decisions arriving within this long are served together [ms]."""
+    decision_budget_ms: float = 150.0
+    """A PING decision not done this long after its estimate arrived is NavCog's choice
+    of the moment instead (the planner is told to answer at once: a fallback, counted in
+    ``/v1/health``), so that an instruction is never late because the service is busy
+    [ms]; 0: no budget (a decision takes what it takes)."""
     await_updates: bool = False
     """A PING session's decision after a model update fell due waits for the update (its
     decisions are then those of an agent that updates at once, as in the simulations);
@@ -66,6 +72,10 @@ class ServiceConfig:
             raise ServiceError(f"experts must be quick, full or none, not {self.experts!r}")
         if self.log_every < 1:
             raise ServiceError(f"log_every must be at least 1, not {self.log_every}")
+        if not (math.isfinite(self.decision_budget_ms) and self.decision_budget_ms >= 0):
+            raise ServiceError(
+                f"decision_budget_ms must be finite and >= 0, not {self.decision_budget_ms}"
+            )
         if self.dt_s <= 0 or self.estimate_period_s < self.dt_s:
             raise ServiceError("dt_s must be positive and at most estimate_period_s")
 

@@ -15,7 +15,8 @@ From the service:
   ``at_s`` (when to start it), ``type``, ``direction``, ``amount``, ``subject``,
   ``floor``, ``then``, ``text`` (NavCog's words) and ``duration_s``; ``done_at_s`` is
   when the policy announced the arrival (null before); ``decision_ms`` the policy's
-  computation (``update_wait_ms`` of it waited for the session's model update),
+  computation (``update_wait_ms`` of it waited for the session's model update;
+  ``"fallback": true`` when PING's decision was NavCog's choice, its time budget spent),
   ``commit_ms`` the database's (when there was a commit) and ``service_ms``
   the service's time from receiving the estimate to sending this answer [ms]. The first
   estimate after a (re)connect that repeats the latest one answered (an app re-sending
