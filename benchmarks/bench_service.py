@@ -93,7 +93,7 @@ def main() -> None:
     ap.add_argument(
         "--decision-budget-ms",
         type=float,
-        default=150.0,
+        default=100.0,
         help="the server's --decision-budget-ms (ping; 0: none): a decision not done this "
         "long after its estimate arrived gives NavCog's choice",
     )

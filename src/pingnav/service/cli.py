@@ -39,7 +39,7 @@ import click
 )
 @click.option(
     "--decision-budget-ms",
-    default=150.0,
+    default=100.0,
     show_default=True,
     type=click.FloatRange(min=0.0),
     help="A PING decision not done this long after its estimate arrived gives NavCog's "

@@ -49,7 +49,7 @@ class ServiceConfig:
     """Larger frames are refused with an error frame."""
     batch_window_ms: float = 2.0
     """PING decisions arriving within this long are served together [ms]."""
-    decision_budget_ms: float = 150.0
+    decision_budget_ms: float = 100.0
     """A PING decision not done this long after its estimate arrived is NavCog's choice
     of the moment instead (the planner is told to answer at once: a fallback, counted in
     ``/v1/health``), so that an instruction is never late because the service is busy
