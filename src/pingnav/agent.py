@@ -72,7 +72,7 @@ MODES = ("navcog", "mpc", "ping")
 Logged = tuple[tuple[float, float, float, int], int]
 """A logged estimate (x, y, heading [rad], floor) and the vocabulary index said at it."""
 
-Trainer = Callable[[DynamicsModel, Any], tuple[DynamicsModel, Any]]
+TrainFn = Callable[[DynamicsModel, Any], tuple[DynamicsModel, Any]]
 """Trains a model on a batch elsewhere: ``(model, batch) -> (trained model, report)``."""
 
 
@@ -352,7 +352,7 @@ class PINGAgent:
         model: DynamicsModel,
         logged: list[Logged],
         t_walk_s: float,
-        train: Trainer | None = None,
+        train: TrainFn | None = None,
     ) -> tuple[DynamicsModel, Any, dict[str, Any]] | None:
         """Update ``model`` on the estimates ``logged`` (due at walking time ``t_walk_s``)
         in place, or with ``train(model, batch)`` (which returns the updated model and its
@@ -538,7 +538,7 @@ class ModelUpdate:
         self.result: tuple[Any, dict[str, Any]] | None = None
         """The batch and the record of the update (None: nothing to learn)."""
 
-    def run(self, train: Trainer | None = None) -> None:
+    def run(self, train: TrainFn | None = None) -> None:
         """Train the twin (it touches neither the agent nor its model: any thread), in
         place or with ``train(model, batch)``, which returns the trained model and its
         :class:`~pingnav.personalization.base.UpdateReport` (e.g. from another process:

@@ -120,11 +120,12 @@ class Service:
         """Every estimate from its frame's receipt to its answer's send [ms]: the decision,
         its commit and the event loop's waits."""
         self.update_ms: list[float] = []
+        """Every PING model update, run after its estimate's answer, from its start to its
+        end (in the trainer: with its wait for the worker) [ms]."""
         self.planned = 0
         """PING planner decisions made so far."""
         self.fallbacks = 0
         """Of them, those that gave NavCog's choice, their budget spent."""
-        """Every PING model update, run after its estimate's answer [ms]."""
         self.updater = ThreadPoolExecutor(
             max_workers=UPDATE_THREADS, thread_name_prefix="pingnav-update"
         )
