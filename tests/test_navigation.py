@@ -12,6 +12,7 @@ from pingnav.experiments.navigation import (
     NavigationConfig,
     NavigationError,
     TrialTask,
+    balanced_shares,
     run_navigation,
     run_trial,
     train_models,
@@ -103,3 +104,20 @@ def test_population_option_draws_the_study_walkers(tmp_path: Path) -> None:
         assert cfg["wide"] is (pop == "wide")
     study, wide = NavigationConfig(wide=False), NavigationConfig(wide=True)
     assert trial_profile(study, 0) != trial_profile(wide, 0)
+
+
+def test_the_batches_share_every_policy() -> None:
+    """Each batch of the lockstep engine gets its share of every policy (two policies on
+    two workers once gave one worker all the oracle's walks), and the default (3 policies,
+    2 workers) is shared as before: pair j to batch j mod 2."""
+    for policies, n in ((["navcog", "mpc_oracle"], 2), (list(POLICIES), 2), (list(POLICIES), 4)):
+        pairs = [(i, p) for i in range(10) for p in policies]
+        shares = balanced_shares(pairs, n)
+        assert sorted(q for s in shares for q in s) == sorted(pairs)
+        for s in shares:
+            assert s == [q for q in pairs if q in s]  # in their order
+            for p in policies:
+                assert abs(sum(1 for _, x in s if x == p) - 10 / n) <= 1
+    pairs = [(i, p) for i in range(7) for p in POLICIES]
+    assert len(POLICIES) == 3
+    assert balanced_shares(pairs, 2) == [pairs[0::2], pairs[1::2]]

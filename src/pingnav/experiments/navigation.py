@@ -575,7 +575,7 @@ def run_navigation(
     results: list[dict[str, Any]]
     if cfg.batch:
         n_batches = max(1, min(cfg.workers, len(pairs)))
-        batches = [BatchTask(pairs[k::n_batches], cfg, models) for k in range(n_batches)]
+        batches = [BatchTask(share, cfg, models) for share in balanced_shares(pairs, n_batches)]
         results = [r for rows in runner.map(run_batch, batches, progress=report) for r in rows]
     else:
         tasks = [TrialTask(i, p, cfg, models) for i, p in pairs]
@@ -586,6 +586,24 @@ def run_navigation(
     m["seconds_trials"] = round(time.perf_counter() - t0 - t_models, 2)
     write_outputs(m, results, cfg, Path(out_dir))
     return m
+
+
+def balanced_shares(pairs: list[tuple[int, str]], n: int) -> list[list[tuple[int, str]]]:
+    """``pairs`` (trial, policy) shared out to ``n`` batches, in their order: the ``i``-th
+    pair of the ``q``-th policy goes to batch ``(i + q) mod n``, so that every batch gets
+    its share of every policy (one policy's walks may cost 50 times another's: the
+    oracle's against NavCog's). Dealing the list out in turn (pair ``j`` to batch ``j mod
+    n``), as before, is the same when the number of policies is one more than a multiple
+    of ``n`` (3 policies, 2 workers: the default), and gives each batch one policy only
+    when they are equal (2 policies, 2 workers)."""
+    policies = list(dict.fromkeys(p for _, p in pairs))
+    seen = dict.fromkeys(policies, 0)
+    out: list[list[tuple[int, str]]] = [[] for _ in range(n)]
+    for pair in pairs:
+        q = policies.index(pair[1])
+        out[(seen[pair[1]] + q) % n].append(pair)
+        seen[pair[1]] += 1
+    return [share for share in out if share]
 
 
 def run(
