@@ -254,14 +254,10 @@ class Service:
         live.bucket -= 1.0
         return True
 
-    def count_decisions(self, decisions: list[dict[str, Any]], frame: dict[str, Any]) -> None:
-        """Count the planner's ``decisions`` of one frame; the frame says ``fallback``
-        when one of them gave NavCog's choice, its budget spent."""
-        fell = sum(1 for d in decisions if d.get("fallback"))
+    def count_decisions(self, decisions: list[dict[str, Any]]) -> None:
+        """Count the planner's ``decisions`` of one estimate (``Guide.decided``)."""
         self.planned += len(decisions)
-        self.fallbacks += fell
-        if fell:
-            frame["fallback"] = True
+        self.fallbacks += sum(1 for d in decisions if d.get("fallback"))
 
     async def start_update(self, live: Live) -> None:
         """Run the model update that fell due at the answer just sent, beside the
@@ -780,9 +776,8 @@ def create_app(config: ServiceConfig, *, say: Any = print) -> FastAPI:
                     frame = run_alone(gen)
                 else:
                     budget = config.decision_budget_ms / 1000.0
-                    n_dec = len(live.agent.decisions)
                     frame = await svc.batcher.run(gen, t_recv + budget if budget > 0 else None)
-                    svc.count_decisions(live.agent.decisions[n_dec:], frame)
+                    svc.count_decisions(live.guide.decided)
                 ms = (time.perf_counter() - t0) * 1000.0
                 svc.decision_ms.append(ms)
                 frame["decision_ms"] = round(ms, 3)

@@ -71,6 +71,10 @@ class Guide:
         """The latest decision frame (see :meth:`repeat_of`)."""
         self.record: dict[str, Any] = {}
         """The log record of the latest estimate (see :meth:`replay`)."""
+        self.decided: list[dict[str, Any]] = []
+        """The planner's decisions of the latest estimate (:meth:`steps`; a PING agent's
+        ``decisions`` records); a frame says ``"fallback": true`` when one of them gave
+        NavCog's choice, its time budget spent."""
         self.predicted: dict[str, Any] | None = None
         """The PING model's predicted path of its latest planned decision (for the live
         view): ``t_s``, ``floor``, ``points`` (x, y [m]), ``action``; None before one."""
@@ -93,8 +97,11 @@ class Guide:
         decisions = getattr(self.policy, "decisions", None)
         n_decided = len(decisions) if decisions is not None else 0
         frame = yield from self._frame(est, None)
-        if decisions is not None and len(decisions) > n_decided:
-            self._keep_predicted(decisions[-1], est.floor)
+        self.decided = [] if decisions is None else decisions[n_decided:]
+        if self.decided:
+            self._keep_predicted(self.decided[-1], est.floor)
+        if any(d.get("fallback") for d in self.decided):
+            frame["fallback"] = True
         return frame
 
     def replay(self, records: list[dict[str, Any]]) -> None:
