@@ -59,3 +59,15 @@ def ray_runner(request: pytest.FixtureRequest) -> Iterator[object]:
     ray.cloudpickle.register_pickle_by_value(request.module)
     with runner:
         yield runner
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread() -> Iterator[None]:
+    """Tiny LSTMs train ~10x faster on one thread than on two busy cores: a module that
+    trains them runs on one (``pytestmark = pytest.mark.usefixtures(...)``)."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

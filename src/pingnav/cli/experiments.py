@@ -37,6 +37,28 @@ cohort_explore_option = click.option(
 )
 """The models' cohort: NavCog's rules (the study's) or the exploring guide around them."""
 
+instruction_memory_option = click.option(
+    "--instruction-memory/--no-instruction-memory",
+    default=False,
+    show_default=True,
+    help="Give the person-agnostic model (mpc_agnostic's) the last word heard and its age "
+    "as inputs, besides the word at its onset step (the paper's inputs).",
+)
+"""The person-agnostic LSTM's inputs: the paper's, or with the instruction memory."""
+
+ROLLOUT_WEIGHT = 0.0
+"""The default of ``--rollout-weight`` (``NavigationConfig.rollout_weight``'s)."""
+rollout_weight_option = click.option(
+    "--rollout-weight",
+    type=Finite(0.0, 1000.0, min_closed=True),
+    default=ROLLOUT_WEIGHT,
+    show_default=True,
+    help="Weight of the free-run (multi-step) loss beside the one-step loss in the training "
+    "of every learned model: each chunk is also run on the model's own predictions and "
+    "the squared distance of its poses from the true ones [m^2] is added (0: one-step only).",
+)
+"""The learned models' training loss: one-step (the paper's) or with the free-run loss."""
+
 
 # ---------------------------------------------------------------------------- demo
 @cli.command()
@@ -427,6 +449,8 @@ def benchmark_prediction(
     help="Cohort users the models learn from.",
 )
 @cohort_explore_option
+@instruction_memory_option
+@rollout_weight_option
 @click.option(
     "--workers", type=WORKERS, default=2, show_default=True, help="Walkers checked in parallel."
 )
@@ -441,6 +465,8 @@ def benchmark_counterfactual(
     updates: int,
     users: int,
     cohort_explore: bool,
+    instruction_memory: bool,
+    rollout_weight: float,
     workers: int,
     quick: bool,
     runner_kind: str,
@@ -466,6 +492,8 @@ def benchmark_counterfactual(
         cohort_users=users,
         model_updates=updates,
         cohort_explore=cohort_explore,
+        instruction_memory=instruction_memory,
+        rollout_weight=rollout_weight,
     )
     cfg = CounterfactualConfig(
         walkers=walkers, seed=seed, events_per_walk=events, models=names,
@@ -632,6 +660,8 @@ def experiment_adaptation(
     "(--no-skip: roll every decision out, the reference).",
 )
 @cohort_explore_option
+@instruction_memory_option
+@rollout_weight_option
 @route_options(routes=True)
 @click.option(
     "--batch/--no-batch",
@@ -654,6 +684,8 @@ def experiment_navigation(
     population: str,
     skip_silent: bool,
     cohort_explore: bool,
+    instruction_memory: bool,
+    rollout_weight: float,
     map_spec: str | None,
     start: str | None,
     goal: str | None,
@@ -691,6 +723,8 @@ def experiment_navigation(
         workers=workers,
         model_updates=updates,
         cohort_explore=cohort_explore,
+        instruction_memory=instruction_memory,
+        rollout_weight=rollout_weight,
         mpc=mpc,
         wide=population == "wide",
         batch=batch,

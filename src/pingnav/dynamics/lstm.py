@@ -29,6 +29,7 @@ from torch import nn
 from pingnav.dynamics.base import DynamicsModel, State
 from pingnav.dynamics.spec import STEP_SIZE, FeatureSpec, ModelError
 from pingnav.dynamics.transitions import TransitionSet, step_inputs
+from pingnav.mdp.actions import ENCODING_SIZE, INSTRUCTION_TYPES
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,18 @@ class LSTMConfig:
     """Gradient norm clip."""
     seed: int = 0
     """Seed of initialization and chunk sampling."""
+    rollout_weight: float = 0.0
+    """Weight of the free-run (multi-step) loss beside the one-step loss: each chunk is
+    also run teacher-forced for ``rollout_warm_steps`` steps, then on its own predictions
+    to its end, and the mean squared distance [m^2] between the poses integrated from the
+    predicted and the true steps is added, times this weight (0: the one-step loss only,
+    the paper's)."""
+    rollout_warm_steps: int = 10
+    """Teacher-forced steps before the free run of the rollout loss."""
+    instruction_memory: bool = False
+    """Also feed the net the last word heard and how long ago (:data:`MEMORY_SIZE` more
+    inputs per step, carried in the state: :func:`memory_inputs`); False: the paper's
+    inputs, where a word is seen at its onset step only."""
 
     def __post_init__(self) -> None:
         for f in ("layers", "hidden", "n_updates", "batch", "tbptt_steps"):
@@ -62,6 +75,58 @@ class LSTMConfig:
                 raise ModelError(f"LSTM {f} must be at least 1, not {getattr(self, f)}")
         if not (self.lr > 0 and 0 <= self.momentum < 1 and self.clip_norm > 0):
             raise ModelError("LSTM lr and clip_norm must be positive and momentum in [0, 1)")
+        if not (math.isfinite(self.rollout_weight) and self.rollout_weight >= 0):
+            raise ModelError(f"LSTM rollout_weight must be >= 0, not {self.rollout_weight}")
+        if not 1 <= self.rollout_warm_steps < self.tbptt_steps:
+            raise ModelError(
+                "LSTM rollout_warm_steps must be in [1, tbptt_steps), "
+                f"not {self.rollout_warm_steps}"
+            )
+
+
+MEMORY_TAUS_S = (1.5, 5.0)
+"""Time constants [s] of the instruction memory's decays of the last word's age."""
+MEMORY_SIZE = ENCODING_SIZE + len(MEMORY_TAUS_S)
+"""Net inputs the instruction memory adds: the last word heard (its encoding, held until
+the next word) and ``exp(-age / tau)`` of its age for each of :data:`MEMORY_TAUS_S`."""
+NO_WORD_AGE_S = 1e3
+"""The age of "no word heard yet" (every decay is 0 there)."""
+
+
+def memory_inputs(
+    inputs: np.ndarray, mem: np.ndarray, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The instruction memory along ``inputs`` (``B x T x D``, laid out as
+    :mod:`pingnav.dynamics.spec` says): the inputs with :data:`MEMORY_SIZE` columns
+    appended (``B x T x (D + MEMORY_SIZE)``) and the memory after them. ``mem`` (``B x
+    (ENCODING_SIZE + 1)``) holds the last word's encoding and its age [s] before the
+    first step. A step whose instruction is a word (not silence, not padding) sets the
+    word and age 0; any other step ages the memory by ``dt_s``."""
+    x = np.asarray(inputs, dtype=np.float32)
+    b, t, d = x.shape
+    out = np.empty((b, t, d + MEMORY_SIZE), dtype=np.float32)
+    out[..., :d] = x
+    held = np.array(mem[:, :ENCODING_SIZE], dtype=np.float32)
+    age = np.array(mem[:, ENCODING_SIZE], dtype=np.float64)
+    act = x[..., STEP_SIZE : STEP_SIZE + ENCODING_SIZE]
+    types = len(INSTRUCTION_TYPES)
+    word = (act[..., 0] < 0.5) & (act[..., :types].sum(axis=-1) > 0.5)  # type NONE is first
+    taus = np.asarray(MEMORY_TAUS_S)
+    for k in range(t):
+        w = word[:, k]
+        age = np.where(w, 0.0, age + dt_s)
+        held[w] = act[w, k]
+        out[:, k, d : d + ENCODING_SIZE] = held
+        out[:, k, d + ENCODING_SIZE :] = np.exp(-age[:, None] / taus)
+    new = np.concatenate([held, age[:, None].astype(np.float32)], axis=1)
+    return out, new
+
+
+def empty_memory(batch: int) -> np.ndarray:
+    """The instruction memory of "no word heard yet", ``B x (ENCODING_SIZE + 1)``."""
+    m = np.zeros((batch, ENCODING_SIZE + 1), dtype=np.float32)
+    m[:, ENCODING_SIZE] = NO_WORD_AGE_S
+    return m
 
 
 PERSON_SPECIFIC = LSTMConfig(layers=1, hidden=50)
@@ -99,7 +164,8 @@ class LSTMModel(DynamicsModel):
     def __init__(self, spec: FeatureSpec, space: str, config: LSTMConfig) -> None:
         super().__init__(spec, space)
         self.config = config
-        self.net = LSTMNet(spec.input_size, config.hidden, config.layers)
+        self.n_memory = MEMORY_SIZE if config.instruction_memory else 0
+        self.net = LSTMNet(spec.input_size + self.n_memory, config.hidden, config.layers)
         self.net.init_from(torch.Generator().manual_seed(config.seed))
         self.net.eval()
         self.in_mean = np.zeros(STEP_SIZE, dtype=np.float32)
@@ -117,7 +183,22 @@ class LSTMModel(DynamicsModel):
     # ------------------------------------------------------------------ step interface
     def initial_state(self, batch: int) -> State:
         z = np.zeros((batch, self.config.layers, self.config.hidden), dtype=np.float32)
+        if self.n_memory:
+            return (z, z.copy(), empty_memory(batch))
         return (z, z.copy())
+
+    def _with_memory(self, x: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+        """``x`` (``B x T x D``) with the instruction memory appended when the model has
+        one, and the memory's state after it (``()`` without)."""
+        if not self.n_memory:
+            return x, ()
+        if len(state) != 3 or state[2].shape != (x.shape[0], ENCODING_SIZE + 1):
+            raise ModelError(
+                f"{self.name}: a model with instruction memory needs a state of three arrays, "
+                f"the last {x.shape[0]} x {ENCODING_SIZE + 1}"
+            )
+        aug, mem = memory_inputs(x, state[2], self.spec.dt_s)
+        return aug, (mem,)
 
     def _norm_in(self, x: np.ndarray) -> np.ndarray:
         x = x.astype(np.float32, copy=True)
@@ -156,11 +237,18 @@ class LSTMModel(DynamicsModel):
         x = self.check_inputs(inputs)
         b = x.shape[0]
         hh, layers = self.config.hidden, self.config.layers
-        h0, c0 = state
+        if self.n_memory:
+            xm, mem = self._with_memory(x[:, None], state)
+            x = xm[:, 0]
+        else:
+            mem = ()
+        if len(state) != 2 + len(mem):
+            raise ModelError(f"{self.name}: the state must be {2 + len(mem)} arrays")
+        h0, c0 = state[:2]
         if h0.shape != (b, layers, hh) or c0.shape != (b, layers, hh):
             raise ModelError(
                 f"{self.name}: the state must be two {b} x {layers} x {hh} arrays, not "
-                f"{' and '.join('x'.join(map(str, s.shape)) for s in state)}"
+                f"{' and '.join('x'.join(map(str, s.shape)) for s in state[:2])}"
             )
         h0t = np.ascontiguousarray(h0.transpose(1, 2, 0), dtype=np.float32)  # L x H x B
         c0t = np.ascontiguousarray(c0.transpose(1, 2, 0), dtype=np.float32)
@@ -187,7 +275,7 @@ class LSTMModel(DynamicsModel):
                 below = h_new[i]
             head = self.net.head
             y = torch.addmm(head.bias[:, None], head.weight, torch.from_numpy(below))  # 3 x B
-        new = (h_new.transpose(2, 0, 1), c_new.transpose(2, 0, 1))
+        new = (h_new.transpose(2, 0, 1), c_new.transpose(2, 0, 1), *mem)
         return self._denorm_out(y.numpy().T), new
 
     def _step_weights(self, i: int) -> torch.Tensor:
@@ -219,13 +307,18 @@ class LSTMModel(DynamicsModel):
         st = self.initial_state(b) if state is None else state
         if t == 0:
             return np.zeros((b, 0, STEP_SIZE)), st
-        x = torch.from_numpy(self._norm_in(np.asarray(inputs, dtype=np.float32)))
+        xa, mem = self._with_memory(np.asarray(inputs, dtype=np.float32), st)
+        x = torch.from_numpy(self._norm_in(xa))
         h0, c0 = (
-            torch.from_numpy(np.ascontiguousarray(s)).transpose(0, 1).contiguous() for s in st
+            torch.from_numpy(np.ascontiguousarray(s)).transpose(0, 1).contiguous() for s in st[:2]
         )
         with torch.inference_mode():
             y, (h, c) = self.net(x, (h0, c0))
-        new = (h.transpose(0, 1).contiguous().numpy(), c.transpose(0, 1).contiguous().numpy())
+        new = (
+            h.transpose(0, 1).contiguous().numpy(),
+            c.transpose(0, 1).contiguous().numpy(),
+            *mem,
+        )
         return self._denorm_out(y.numpy()), new
 
     def warmup(self, inputs: np.ndarray, state: State | None = None) -> State:
@@ -261,6 +354,8 @@ class LSTMModel(DynamicsModel):
         cfg = self.config
         t0 = time.perf_counter()
         cx, cy, cm = _chunks(xs, ys, cfg.tbptt_steps)
+        if self.n_memory:  # each chunk from no word heard, as from the zero state
+            cx = memory_inputs(cx, empty_memory(len(cx)), self.spec.dt_s)[0]
         cx = self._norm_in(cx)
         cy = ((cy - self.out_mean) / self.out_std).astype(np.float32)
         tx, ty, tm = torch.from_numpy(cx), torch.from_numpy(cy), torch.from_numpy(cm)
@@ -277,6 +372,8 @@ class LSTMModel(DynamicsModel):
             idx = torch.from_numpy(rng.integers(0, len(cx), size=min(cfg.batch, len(cx))))
             pred, _ = self.net(tx[idx])
             loss = masked_mse(pred, ty[idx], tm[idx])
+            if cfg.rollout_weight > 0:
+                loss = loss + cfg.rollout_weight * self._free_run_loss(tx[idx], ty[idx], tm[idx])
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(self.net.parameters(), cfg.clip_norm)
@@ -293,6 +390,34 @@ class LSTMModel(DynamicsModel):
             "loss_last": float(np.mean(losses[-k:])) if losses else None,
             "seconds": time.perf_counter() - t0,
         }
+
+    def _free_run_loss(self, x: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        """The rollout loss of :attr:`LSTMConfig.rollout_weight` on normalized chunks
+        ``x`` (``C x T x D'``), targets ``y`` (``C x T x 3``) and mask ``m`` (``C x T``):
+        the mean squared distance [m^2] of the free-run poses from the true ones, both
+        integrated from one pose after ``rollout_warm_steps`` teacher-forced steps (the
+        surroundings and words stay as observed, as :func:`~pingnav.dynamics.rollout.
+        free_run_sq_error` holds them)."""
+        w, dt = self.config.rollout_warm_steps, self.spec.dt_s
+        _, hc = self.net(x[:, :w])
+        out_m, out_s = torch.from_numpy(self.out_mean), torch.from_numpy(self.out_std)
+        in_m, in_s = torch.from_numpy(self.in_mean), torch.from_numpy(self.in_std)
+        prev = x[:, w, :STEP_SIZE]
+        zero = torch.zeros(x.shape[0])
+        p = {"x": zero, "y": zero, "b": zero}
+        q = {"x": zero, "y": zero, "b": zero}
+        err = torch.zeros(x.shape[0])
+        for j in range(w, x.shape[1]):
+            inp = torch.cat([prev, x[:, j, STEP_SIZE:]], dim=1)[:, None]
+            yj, hc = self.net(inp, hc)
+            out = yj[:, 0] * out_s + out_m
+            true = y[:, j] * out_s + out_m
+            p = _integrate(self.space, out, p, dt)
+            q = _integrate(self.space, true, q, dt)
+            err = err + m[:, j] * ((p["x"] - q["x"]) ** 2 + (p["y"] - q["y"]) ** 2)
+            prev = (out - in_m) / in_s
+        n = m[:, w:].sum().clamp_min(1.0)
+        return err.sum() / n
 
     # ------------------------------------------------------------------ (de)serialization
     def config_dict(self) -> dict[str, Any]:
@@ -369,6 +494,19 @@ def lstm_cell(g4: torch.Tensor, c0: torch.Tensor, h: torch.Tensor, c: torch.Tens
     c.addcmul_(gi, gc)
     np.tanh(c.numpy(), out=h.numpy())
     h.mul_(go)
+
+
+def _integrate(
+    space: str, step: torch.Tensor, p: dict[str, torch.Tensor], dt: float
+) -> dict[str, torch.Tensor]:
+    """The pose ``p`` (``x``, ``y`` and, in the reparameterized space, the velocity
+    direction ``b``) after the steps ``step`` (``C x 3``), as
+    :func:`~pingnav.dynamics.rollout.integrate_step` integrates them (differentiable)."""
+    if space == "reparam":
+        b = p["b"] + step[:, 1] * dt
+        d = torch.relu(step[:, 0]) * dt
+        return {"x": p["x"] + d * torch.cos(b), "y": p["y"] + d * torch.sin(b), "b": b}
+    return {"x": p["x"] + step[:, 0] * dt, "y": p["y"] + step[:, 1] * dt, "b": p["b"]}
 
 
 def masked_mse(pred: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> torch.Tensor:

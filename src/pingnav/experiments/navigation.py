@@ -102,6 +102,14 @@ class NavigationConfig:
     see what other instructions do; False: under NavCog's rules, as the paper's study."""
     model_updates: int = 1500
     """SGD updates of the person-agnostic model and of each expert."""
+    instruction_memory: bool = False
+    """Give the person-agnostic model (``mpc_agnostic``'s) the instruction memory: the
+    last word heard and its age as inputs (:data:`pingnav.dynamics.lstm.MEMORY_SIZE`);
+    False: the paper's inputs."""
+    rollout_weight: float = 0.0
+    """Weight of the free-run (multi-step) loss in the training of every learned model
+    (the person-agnostic model and PING's members:
+    :attr:`pingnav.dynamics.lstm.LSTMConfig.rollout_weight`); 0: the one-step loss."""
     seed: int = 0
     """Root seed of the trials."""
     workers: int = 2
@@ -416,6 +424,10 @@ class TrainJob:
     member: Any = None
     agnostic: Any = None
     """The trained person-agnostic member, for experts that start from it."""
+    instruction_memory: bool = False
+    """The person-agnostic LSTM with the instruction memory (``member`` None only)."""
+    rollout_weight: float = 0.0
+    """The person-agnostic LSTM's free-run loss weight (``member`` None only)."""
 
 
 def train_job(job: TrainJob) -> Any:
@@ -432,6 +444,8 @@ def train_job(job: TrainJob) -> Any:
         hidden=100,
         n_updates=job.model_updates,
         seed=job.seed,
+        instruction_memory=job.instruction_memory,
+        rollout_weight=job.rollout_weight,
     )
     m.fit(job.ts)
     return m
@@ -484,10 +498,25 @@ def train_models(
     spec = FeatureSpec()
     ts = build_transitions(ds, spec, plan, pose="est")
     out["spec"] = spec
-    sc_cfg = replace(SchemeConfig(), expert_updates=cfg.model_updates, seed=cfg.seed)
+    sc_cfg = replace(
+        SchemeConfig(),
+        expert_updates=cfg.model_updates,
+        seed=cfg.seed,
+        member_rollout_weight=cfg.rollout_weight,
+    )
     jobs: list[TrainJob] = []
     if "mpc_agnostic" in needs:
-        jobs.append(TrainJob("agnostic", ts, sc_cfg, cfg.seed, cfg.model_updates))
+        jobs.append(
+            TrainJob(
+                "agnostic",
+                ts,
+                sc_cfg,
+                cfg.seed,
+                cfg.model_updates,
+                instruction_memory=cfg.instruction_memory,
+                rollout_weight=cfg.rollout_weight,
+            )
+        )
     members = expert_plan(ts, sc_cfg) if "ping" in needs else []
     # experts that start from the person-agnostic member train after it (a chain or a round)
     later = sc_cfg.expert_init == "agnostic"

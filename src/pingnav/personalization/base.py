@@ -107,6 +107,10 @@ class SchemeConfig:
     ``expert_updates``, which trained the member it starts from)."""
     expert_warm_lr: float = 0.01
     """``expert_init="agnostic"``: the learning rate of an expert's fine-tuning."""
+    member_rollout_weight: float = 0.0
+    """Weight of the free-run (multi-step) loss in the members' training
+    (:attr:`pingnav.dynamics.lstm.LSTMConfig.rollout_weight`; experts fine-tuned from
+    the person-agnostic member keep its weight); 0: the one-step loss only."""
     combiner_form: str = "full"
     """``bayes``: which weights of the combiner an update changes: ``full`` (every output
     from every member's 3 outputs, and a bias) or ``diagonal`` (each output from the same
@@ -144,6 +148,10 @@ class SchemeConfig:
             raise ModelError(f"unknown expert start {self.expert_init!r}; known: scratch, agnostic")
         if not (self.expert_warm_updates >= 1 and self.expert_warm_lr > 0):
             raise ModelError("expert_warm_updates must be at least 1 and expert_warm_lr positive")
+        if not (math.isfinite(self.member_rollout_weight) and self.member_rollout_weight >= 0):
+            raise ModelError(
+                f"member_rollout_weight must be >= 0, not {self.member_rollout_weight}"
+            )
         if not (
             self.rollout_sigma_m > 0
             and 0.0 < self.rollout_prior < 1.0

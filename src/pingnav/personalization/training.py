@@ -63,7 +63,15 @@ def train_expert(
         n = min(config.expert_warm_updates, config.expert_updates)
         m.train_on(xs, ys, n, lr=config.expert_warm_lr, seed=seed)
         return m
-    m = LSTMReparam(data.spec, "reparam", LSTMConfig(n_updates=config.expert_updates, seed=seed))
+    m = LSTMReparam(
+        data.spec,
+        "reparam",
+        LSTMConfig(
+            n_updates=config.expert_updates,
+            seed=seed,
+            rollout_weight=config.member_rollout_weight,
+        ),
+    )
     m.fit(data)
     return m
 
