@@ -140,3 +140,21 @@ def test_bad_training_options_are_refused(kw: dict[str, float], needle: str) -> 
 def test_a_bad_member_rollout_weight_is_refused() -> None:
     with pytest.raises(ModelError, match="member_rollout_weight"):
         SchemeConfig(member_rollout_weight=-0.1)
+
+
+def test_the_navigation_evaluation_and_its_cli_agree_on_the_weights() -> None:
+    from click.testing import CliRunner
+
+    from pingnav.cli import cli
+    from pingnav.cli.experiments import ROLLOUT_WEIGHT
+    from pingnav.experiments.navigation import NavigationConfig, NavigationError
+
+    assert NavigationConfig().rollout_weight == ROLLOUT_WEIGHT
+    assert NavigationConfig().member_rollout_weight == 0.0
+    for bad in ({"rollout_weight": -1.0}, {"member_rollout_weight": float("inf")}):
+        with pytest.raises(NavigationError, match=next(iter(bad))):
+            NavigationConfig(**bad)  # type: ignore[arg-type]
+    res = CliRunner().invoke(
+        cli, ["experiment", "navigation", "--out", "x", "--member-rollout-weight", "-2"]
+    )
+    assert res.exit_code == 2 and "--member-rollout-weight" in res.output

@@ -46,18 +46,30 @@ instruction_memory_option = click.option(
 )
 """The person-agnostic LSTM's inputs: the paper's, or with the instruction memory."""
 
-ROLLOUT_WEIGHT = 0.0
+ROLLOUT_WEIGHT = 1.0
 """The default of ``--rollout-weight`` (``NavigationConfig.rollout_weight``'s)."""
-rollout_weight_option = click.option(
-    "--rollout-weight",
-    type=Finite(0.0, 1000.0, min_closed=True),
-    default=ROLLOUT_WEIGHT,
-    show_default=True,
-    help="Weight of the free-run (multi-step) loss beside the one-step loss in the training "
-    "of every learned model: each chunk is also run on the model's own predictions and "
-    "the squared distance of its poses from the true ones [m^2] is added (0: one-step only).",
-)
-"""The learned models' training loss: one-step (the paper's) or with the free-run loss."""
+
+
+def rollout_weight_options(f: Any) -> Any:
+    """``--rollout-weight`` and ``--member-rollout-weight``: the free-run loss of the
+    person-agnostic model and of PING's members."""
+    f = click.option(
+        "--member-rollout-weight",
+        type=Finite(0.0, 1000.0, min_closed=True),
+        default=0.0,
+        show_default=True,
+        help="The same for PING's weighted-experts members (0: the one-step loss).",
+    )(f)
+    return click.option(
+        "--rollout-weight",
+        type=Finite(0.0, 1000.0, min_closed=True),
+        default=ROLLOUT_WEIGHT,
+        show_default=True,
+        help="Weight of the free-run (multi-step) loss beside the one-step loss in the "
+        "training of the person-agnostic model (mpc_agnostic's): each chunk is also run on "
+        "the model's own predictions and the squared distance of its poses from the true "
+        "ones [m^2] is added (0: the paper's one-step loss).",
+    )(f)
 
 
 # ---------------------------------------------------------------------------- demo
@@ -450,7 +462,7 @@ def benchmark_prediction(
 )
 @cohort_explore_option
 @instruction_memory_option
-@rollout_weight_option
+@rollout_weight_options
 @click.option(
     "--workers", type=WORKERS, default=2, show_default=True, help="Walkers checked in parallel."
 )
@@ -467,6 +479,7 @@ def benchmark_counterfactual(
     cohort_explore: bool,
     instruction_memory: bool,
     rollout_weight: float,
+    member_rollout_weight: float,
     workers: int,
     quick: bool,
     runner_kind: str,
@@ -494,6 +507,7 @@ def benchmark_counterfactual(
         cohort_explore=cohort_explore,
         instruction_memory=instruction_memory,
         rollout_weight=rollout_weight,
+        member_rollout_weight=member_rollout_weight,
     )
     cfg = CounterfactualConfig(
         walkers=walkers, seed=seed, events_per_walk=events, models=names,
@@ -661,7 +675,7 @@ def experiment_adaptation(
 )
 @cohort_explore_option
 @instruction_memory_option
-@rollout_weight_option
+@rollout_weight_options
 @route_options(routes=True)
 @click.option(
     "--batch/--no-batch",
@@ -686,6 +700,7 @@ def experiment_navigation(
     cohort_explore: bool,
     instruction_memory: bool,
     rollout_weight: float,
+    member_rollout_weight: float,
     map_spec: str | None,
     start: str | None,
     goal: str | None,
@@ -725,6 +740,7 @@ def experiment_navigation(
         cohort_explore=cohort_explore,
         instruction_memory=instruction_memory,
         rollout_weight=rollout_weight,
+        member_rollout_weight=member_rollout_weight,
         mpc=mpc,
         wide=population == "wide",
         batch=batch,

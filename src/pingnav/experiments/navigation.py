@@ -106,10 +106,14 @@ class NavigationConfig:
     """Give the person-agnostic model (``mpc_agnostic``'s) the instruction memory: the
     last word heard and its age as inputs (:data:`pingnav.dynamics.lstm.MEMORY_SIZE`);
     False: the paper's inputs."""
-    rollout_weight: float = 0.0
-    """Weight of the free-run (multi-step) loss in the training of every learned model
-    (the person-agnostic model and PING's members:
-    :attr:`pingnav.dynamics.lstm.LSTMConfig.rollout_weight`); 0: the one-step loss."""
+    rollout_weight: float = 1.0
+    """Weight of the free-run (multi-step) loss in the training of the person-agnostic
+    model (``mpc_agnostic``'s; :attr:`pingnav.dynamics.lstm.LSTMConfig.rollout_weight`;
+    0: the paper's one-step loss). 1 was chosen on validation seeds 1000 and 1001
+    (docs/planning.md, "Training for planning")."""
+    member_rollout_weight: float = 0.0
+    """The same for PING's members (:attr:`pingnav.personalization.base.SchemeConfig.
+    member_rollout_weight`); 0, since no weight was better on the validation seeds."""
     seed: int = 0
     """Root seed of the trials."""
     workers: int = 2
@@ -134,6 +138,10 @@ class NavigationConfig:
             )
         if self.trials < 1:
             raise NavigationError("trials must be at least 1")
+        for name in ("rollout_weight", "member_rollout_weight"):
+            w = getattr(self, name)
+            if not (math.isfinite(w) and w >= 0):
+                raise NavigationError(f"{name} must be a finite number >= 0, not {w}")
 
 
 def walk_routes(cfg: NavigationConfig) -> tuple[Any, dict[str, Any]]:
@@ -502,7 +510,7 @@ def train_models(
         SchemeConfig(),
         expert_updates=cfg.model_updates,
         seed=cfg.seed,
-        member_rollout_weight=cfg.rollout_weight,
+        member_rollout_weight=cfg.member_rollout_weight,
     )
     jobs: list[TrainJob] = []
     if "mpc_agnostic" in needs:
