@@ -81,7 +81,14 @@ def copy(quick: QuickRun, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Pa
     """A private copy of the quick run's output folder (same cache)."""
     monkeypatch.setenv("PINGNAV_CACHE", str(quick.out.parent / "cache"))
     dst = tmp_path / "out"
-    shutil.copytree(quick.out, dst)
+    # another xdist worker may be re-running the quick reproduction into the same folder
+    # (its atomic writes come and go as temporary files): copy while it cannot
+    with (quick.out.parent / "lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_SH)
+        try:
+            shutil.copytree(quick.out, dst)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
     return dst
 
 
