@@ -164,7 +164,6 @@ class LSTMModel(DynamicsModel):
     def __init__(self, spec: FeatureSpec, space: str, config: LSTMConfig) -> None:
         super().__init__(spec, space)
         self.config = config
-        self.n_memory = MEMORY_SIZE if config.instruction_memory else 0
         self.net = LSTMNet(spec.input_size + self.n_memory, config.hidden, config.layers)
         self.net.init_from(torch.Generator().manual_seed(config.seed))
         self.net.eval()
@@ -179,6 +178,12 @@ class LSTMModel(DynamicsModel):
     @classmethod
     def create(cls, spec: FeatureSpec, **config: Any) -> LSTMModel:
         raise NotImplementedError  # the named subclasses say which space
+
+    @property
+    def n_memory(self) -> int:
+        """The net's inputs beyond the spec's: :data:`MEMORY_SIZE` with the instruction
+        memory, else 0."""
+        return MEMORY_SIZE if self.config.instruction_memory else 0
 
     # ------------------------------------------------------------------ step interface
     def initial_state(self, batch: int) -> State:

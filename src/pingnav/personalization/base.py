@@ -447,7 +447,6 @@ def _view(owner: Scheme, net: LSTMNet, layers: int, hidden: int) -> LSTMModel:
         m = LSTMReparam.__new__(LSTMReparam)
         DynamicsModel.__init__(m, owner.spec, "reparam")
         m.config = LSTMConfig(layers=layers, hidden=hidden)
-        m.n_memory = 0  # a scheme's own nets take the paper's inputs
         m.net = net
         m._cells = None
         object.__setattr__(net, "_pingnav_view", m)
