@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 import scipy.io
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from pingnav.errors import PingnavError
@@ -145,6 +145,9 @@ def test_data_mat_fields_replaced(originals: dict[str, Path], field: str, value:
                                       "user_id", "units", "sample_period_s", "spec", "kind"]),
                      min_size=1, max_size=3),
        value=JSON_VALUES)  # fmt: skip
+# ids that cannot go into a set (found by this test: a TypeError, not a DatasetError)
+@example(path=["users", 0, "user_id"], value=[])
+@example(path=["walks", 0, "walk_id"], value={})
 def test_manifest_values_replaced(originals: dict[str, Path], path: list[Any], value: Any) -> None:
     from pingnav.data.schema import load_dataset
 

@@ -375,7 +375,7 @@ def _check_manifest(m: Any, path: Path, folder: Path) -> None:
         if not isinstance(m[key], list):
             raise DatasetError(f"{key} must be a list", file=path, item=key)
     ids = [u.get("user_id") for u in m["users"] if isinstance(u, dict)]
-    if len(ids) != len(m["users"]) or len(set(ids)) != len(ids) or not _all_str(ids):
+    if len(ids) != len(m["users"]) or not _all_str(ids) or len(set(ids)) != len(ids):
         raise DatasetError("users must be objects with unique user_id", file=path, item="users")
     for u in m["users"]:
         if not isinstance(u.get("meta") or {}, dict) or not isinstance(
@@ -383,7 +383,7 @@ def _check_manifest(m: Any, path: Path, folder: Path) -> None:
         ):
             raise DatasetError("a user's profile and meta must be objects", file=path, item="users")
     wids = [w.get("walk_id") for w in m["walks"] if isinstance(w, dict)]
-    if len(wids) != len(m["walks"]) or len(set(wids)) != len(wids) or not _all_str(wids):
+    if len(wids) != len(m["walks"]) or not _all_str(wids) or len(set(wids)) != len(wids):
         raise DatasetError("walks must be objects with unique walk_id", file=path, item="walks")
     if not _all_str([w.get("user_id") for w in m["walks"]]):
         raise DatasetError("every walk needs a user_id", file=path, item="walks")
