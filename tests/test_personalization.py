@@ -936,3 +936,121 @@ def test_bad_warm_and_free_run_settings_are_one_clear_error() -> None:
             SchemeConfig(**bad)  # type: ignore[arg-type]
     with pytest.raises(ModelError, match="expert_warm_updates"):
         SchemeConfig(expert_warm_updates=0)
+
+
+# ---------------------------------------------------------------------------- 8. the gate
+GATED = replace(ROLL, holdout_frac=0.0, rollout_gate=0.95, rollout_gate_batches=3)
+"""The free-run combiner with the gate: no weight off the person-agnostic member before
+a one-sided paired t-test over 3 batches or more says another member erred less."""
+
+
+def test_the_gate_is_a_one_sided_paired_t_test_over_batches(
+    prior: TransitionSet, experts: list[LSTMModel], agnostic: LSTMModel
+) -> None:
+    from scipy import stats
+
+    sc = with_agnostic("experts", prior, experts, agnostic, GATED)
+    rng = np.random.default_rng(3)
+    base = rng.uniform(4.0, 9.0, size=6)  # the agnostic member's (index 3) mean errors
+    rows = np.stack(
+        [
+            base + rng.normal(0, 0.2, 6),  # A: no better
+            base - 2.0 + rng.normal(0, 0.2, 6),  # B: better in every batch
+            base - 0.5 + rng.normal(0, 3.0, 6),  # C: better on average, by noise
+            base,
+            base + 1.0 + rng.normal(0, 0.2, 6),  # the new-user model: worse
+        ],
+        axis=1,
+    )
+    for n in range(1, 7):
+        got = sc.gate_open(rows[:n])
+        want = np.zeros(5, dtype=bool)
+        want[3] = True
+        if n >= 3:
+            for k in (0, 1, 2, 4):
+                p = stats.ttest_rel(rows[:n, 3], rows[:n, k], alternative="greater").pvalue
+                want[k] = p < 0.05
+        assert np.array_equal(got, want), (n, got, want)
+    assert sc.gate_open(rows)[1] and not sc.gate_open(rows)[2]
+    assert sc.gate_open(rows[:2]).sum() == 1  # fewer than 3 batches: the agnostic alone
+    off = with_agnostic("experts", prior, experts, agnostic, replace(GATED, rollout_gate=0.0))
+    assert off.gate_open(rows[:1]).all()  # no gate: every member from the start
+
+
+def test_the_gated_combiner_leaves_the_agnostic_member_only_for_one_that_earned_it(
+    prior: TransitionSet, experts: list[LSTMModel], tmp_path: Path
+) -> None:
+    # as the ungated test above: the prior favours a wrong member (A's expert in the
+    # agnostic member's place); B's walks must move the weight to B's own expert, but
+    # only once B's expert has beaten it in 3 batches
+    sc = with_agnostic("experts", prior, experts, experts[0], GATED)
+    w0 = sc.weights() * STEP_SIZE
+    assert w0[3] == 1.0 and np.all(w0[[0, 1, 2, 4]] == 0.0)  # the start: all on it
+    batches = stream(turning("B", RATES["B"], 5, 61, seed=80))
+    assert len(batches) >= 4
+    seen = []
+    for i, batch in enumerate(batches):
+        rep = sc.update(segment_batch(batch))
+        assert rep.accepted
+        rows = sc.rollout_batches
+        assert rows is not None and rows.shape == (i + 1, 5)
+        seen.append(sc.weights() * STEP_SIZE)
+        if i < 2:  # too few batches for the test: nothing moves
+            assert seen[-1][3] == 1.0
+        open_ = sc.gate_open()
+        assert np.all(seen[-1][~open_] == 0.0)
+        loss = sc.rollout_loss
+        assert loss is not None
+        logit = np.where(
+            open_,
+            np.log([0.05, 0.05, 0.05, 0.8, 0.05]) - loss / (2 * GATED.rollout_sigma_m**2),
+            -np.inf,
+        )
+        expect = np.exp(logit - logit.max()) / np.exp(logit - logit.max()).sum()
+        assert np.allclose(seen[-1], expect, atol=1e-6)
+    assert int(np.argmax(seen[-1])) == 1 and seen[-1][1] > 0.9, seen[-1]  # B's own expert
+    # the gate's evidence survives save and load, and the loaded scheme decides the same
+    path = tmp_path / "gated.npz"
+    save_model(sc, path)
+    back = load_model(path)
+    assert isinstance(back, Experts)
+    assert np.array_equal(back.rollout_batches, sc.rollout_batches)
+    assert np.array_equal(back.gate_open(), sc.gate_open())
+
+
+def test_members_the_combiner_does_not_read_are_not_run(
+    prior: TransitionSet, experts: list[LSTMModel], agnostic: LSTMModel
+) -> None:
+    def refuse(*_: object) -> object:
+        raise AssertionError("a member with weight 0 was run")
+
+    # members of two sizes (a 2 x 100 person-agnostic model beside 1 x 50 experts, as
+    # PING's ``ping_agnostic="planner"``) cannot be stacked: they run one by one
+    big = type(agnostic)(NONE, "reparam", replace(agnostic.config, hidden=20, layers=2))
+    sc = with_agnostic("experts", prior, experts, big, GATED)
+    assert sc.stacked_weights() is None
+    ref = copy.deepcopy(sc)
+    refusing = []
+    for e in experts:
+        r = copy.copy(e)
+        r.step = r.predict_sequence = refuse  # type: ignore[method-assign]
+        refusing.append(r)
+    sc.expert_models = [*refusing, big]
+    rng = np.random.default_rng(5)
+    seq = make_inputs(sc, 4, 6, rng)
+    y, _ = sc.predict_sequence(seq)  # only the agnostic member (all the weight) runs
+    y_ref, _ = ref.predict_sequence(seq)
+    assert np.allclose(y, y_ref, atol=1e-6)
+    assert np.allclose(y, big.predict_sequence(seq)[0], atol=1e-5)
+    y1, _ = sc.step(seq[:, 0], sc.initial_state(4))
+    y1_ref, _ = ref.step(seq[:, 0], ref.initial_state(4))
+    assert np.allclose(y1, y1_ref, atol=1e-6)
+    assert np.allclose(y1, big.step(seq[:, 0], big.initial_state(4))[0], atol=1e-5)
+    check_model(ref)  # the skipped members' states: predict_sequence's are the steps'
+
+
+def test_bad_gate_settings_are_one_clear_error() -> None:
+    for bad in ({"rollout_gate": 1.0}, {"rollout_gate": -0.1}, {"rollout_gate_batches": 1},
+                {"rollout_gate": math.nan}):  # fmt: skip
+        with pytest.raises(ModelError, match="rollout_gate must be in"):
+            SchemeConfig(**bad)  # type: ignore[arg-type]

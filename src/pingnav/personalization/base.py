@@ -94,6 +94,17 @@ class SchemeConfig:
     rollout_prior: float = 0.8
     """``rollout``: the prior weight of the person-agnostic member (the other members
     share the rest equally; all equal without one)."""
+    rollout_gate: float = 0.0
+    """``rollout``: a member other than the person-agnostic one gets weight only once its
+    free runs have beaten that member's at this confidence: a one-sided paired t-test,
+    over the batches so far (each batch one pair: the two members' mean errors per
+    window, both scored before the update that learns from the batch), of at least
+    ``rollout_gate_batches`` batches; until then it has weight 0 and the mix is over the
+    members that passed and the person-agnostic one (which alone has all the weight at
+    the start). 0: no gate (every member is weighed from the start); without a
+    person-agnostic member the gate has no reference and is off."""
+    rollout_gate_batches: int = 3
+    """``rollout_gate``: the fewest batches the gate's test is made on."""
     rollout_warm_s: float = 5.0
     """``rollout``: the teacher-forced warm-up of each free-run window [s]."""
     rollout_horizon_s: float = 20.0
@@ -161,6 +172,11 @@ class SchemeConfig:
             raise ModelError(
                 "rollout_sigma_m, rollout_warm_s and rollout_horizon_s must be positive and "
                 "rollout_prior in (0, 1)"
+            )
+        if not (0.0 <= self.rollout_gate < 1.0 and self.rollout_gate_batches >= 2):
+            raise ModelError(
+                f"rollout_gate must be in [0, 1) and rollout_gate_batches at least 2, not "
+                f"{self.rollout_gate} and {self.rollout_gate_batches}"
             )
 
 

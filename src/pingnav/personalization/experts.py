@@ -66,6 +66,11 @@ class Experts(Scheme):
         every free-run window seen of its mean squared position error [m^2], scored on each
         batch before the update that learns from it; None: no window yet."""
         self._batch_loss: np.ndarray | None = None  # the batch being fitted's part
+        self.rollout_batches: np.ndarray | None = None
+        """``rollout``: batches x members, each member's mean free-run error per window
+        [m^2] on each batch (the pairs of :attr:`SchemeConfig.rollout_gate`'s test); None:
+        no window yet."""
+        self._batch_mean: np.ndarray | None = None  # the batch being fitted's row
         self.precision: np.ndarray | None = None
         """``bayes``: the posterior precision of the combiner's weights that updates
         change, one matrix per block (``1 x (3K + 1) x (3K + 1)``, shared by the 3
@@ -78,7 +83,8 @@ class Experts(Scheme):
         with torch.no_grad():
             w = torch.zeros_like(self.combiner.weight)
             if self.config.combiner_rule == "rollout" and m:  # the prior mix
-                w = self._rollout_weights(np.zeros(self.combiner.in_features // STEP_SIZE))
+                k = self.combiner.in_features // STEP_SIZE
+                w = self._rollout_weights(np.zeros(k), np.zeros((0, k)))
             elif self.config.combiner_start == "agnostic" and start:
                 w[:, start[0] * STEP_SIZE : (start[0] + 1) * STEP_SIZE] = torch.eye(STEP_SIZE)
             else:
@@ -90,6 +96,7 @@ class Experts(Scheme):
             self.combiner.bias.zero_()
         self.precision = None
         self.rollout_loss = None
+        self.rollout_batches = None
 
     @classmethod
     def create(cls, spec: FeatureSpec, **config: Any) -> Experts:
@@ -97,7 +104,13 @@ class Experts(Scheme):
         return cls(spec, _scheme_config(config), n)
 
     def extra_config(self) -> dict[str, Any]:
-        return {"n_experts": len(self.expert_models), "expert_names": self.expert_names}
+        # each member's LSTM configuration, so that members of other sizes (a 2 x 100
+        # person-agnostic model beside 1 x 50 experts) are rebuilt as they were
+        return {
+            "n_experts": len(self.expert_models),
+            "expert_names": self.expert_names,
+            "expert_configs": [e.config_dict() for e in self.expert_models],
+        }
 
     # ------------------------------------------------------------------ building
     def set_experts(self, experts: Sequence[LSTMModel], names: Sequence[str]) -> None:
@@ -125,7 +138,7 @@ class Experts(Scheme):
         return {"seconds": time.perf_counter() - t0, "experts": names}
 
     # ------------------------------------------------------------------ model
-    _caches = ("_stack", "_stack_last", "_cached", "_batch_loss")
+    _caches = ("_stack", "_stack_last", "_cached", "_batch_loss", "_batch_mean")
 
     def _frozen(self) -> list[object]:
         return list(self.expert_models)
@@ -192,12 +205,42 @@ class Experts(Scheme):
         p[agn[0]] = self.config.rollout_prior
         return p
 
-    def _rollout_weights(self, loss: np.ndarray) -> torch.Tensor:
+    def gate_open(self, batches: np.ndarray | None = None) -> np.ndarray:
+        """``(members,)``: which members may have weight under ``rollout_gate``
+        (:class:`~pingnav.personalization.base.SchemeConfig`), from the per-batch mean
+        free-run errors ``batches`` (default :attr:`rollout_batches`): the person-agnostic
+        member always; another once the one-sided paired t-test over at least
+        ``rollout_gate_batches`` batches says, at ``rollout_gate`` confidence, that its
+        errors are below the person-agnostic member's. All True without a gate or
+        without a person-agnostic member."""
+        from scipy import stats
+
+        k = self.combiner.in_features // STEP_SIZE
+        agn = [i for i, n in enumerate(self.expert_names) if n == AGNOSTIC]
+        gate = self.config.rollout_gate
+        if gate <= 0.0 or not agn or k == 1:
+            return np.ones(k, dtype=bool)
+        ok = np.zeros(k, dtype=bool)
+        ok[agn[0]] = True
+        rows = self.rollout_batches if batches is None else batches
+        n = 0 if rows is None else len(rows)
+        if rows is None or n < self.config.rollout_gate_batches:
+            return ok
+        d = rows[:, agn[0], None] - rows  # > 0: the member erred less than the agnostic one
+        mean, sd = d.mean(axis=0), d.std(axis=0, ddof=1)
+        crit = float(stats.t.ppf(gate, n - 1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(sd > 0, mean / (sd / np.sqrt(n)), np.where(mean > 0, np.inf, 0.0))
+        return ok | (t > crit)
+
+    def _rollout_weights(self, loss: np.ndarray, batches: np.ndarray | None = None) -> torch.Tensor:
         """``rollout``: the combiner whose block of member ``k`` is ``w_k`` times the
         identity, ``w = softmax(log prior - loss / (2 sigma^2))``: a convex mix of the
-        members' steps, as much as each one's free runs have earned."""
+        members' steps, as much as each one's free runs have earned; under the gate
+        (:meth:`gate_open`, on ``batches``) over the members it lets in."""
         k = len(loss)
         logit = np.log(self._rollout_prior(k)) - loss / (2.0 * self.config.rollout_sigma_m**2)
+        logit = np.where(self.gate_open(batches), logit, -np.inf)
         wk = np.exp(logit - logit.max())
         wk /= wk.sum()
         w = torch.zeros((STEP_SIZE, STEP_SIZE * k), dtype=torch.float32)
@@ -206,9 +249,9 @@ class Experts(Scheme):
         return w
 
     def _free_run_losses(self, batch: Batch) -> np.ndarray | None:
-        """``rollout``: every member's summed free-run error on the batch's windows
-        (:func:`~pingnav.dynamics.rollout.free_run_sq_error`), None when no piece of the
-        batch is long enough for one window."""
+        """``rollout``: members x windows, every member's free-run error on each of the
+        batch's windows (:func:`~pingnav.dynamics.rollout.free_run_sq_error`), None when no
+        piece of the batch is long enough for one window."""
         dt = self.spec.dt_s
         warm = max(1, round(self.config.rollout_warm_s / dt))
         win = sequence_windows(
@@ -219,7 +262,7 @@ class Experts(Scheme):
         members: list[DynamicsModel] = list(self.expert_models)
         if self.with_new_user:
             members.append(self._new_user_model())
-        return np.array([free_run_sq_error(m, *win, warm).sum() for m in members])
+        return np.stack([free_run_sq_error(m, *win, warm) for m in members])
 
     def update(self, batch: Batch) -> UpdateReport:
         # the frozen experts' outputs on the batch are computed once, not per iteration
@@ -228,7 +271,9 @@ class Experts(Scheme):
             return super().update(batch)
         if self.config.combiner_rule == "rollout":
             # scored before the update learns from the batch (prequential)
-            self._batch_loss = self._free_run_losses(batch)
+            errs = self._free_run_losses(batch)
+            self._batch_loss = None if errs is None else errs.sum(axis=1)
+            self._batch_mean = None if errs is None else errs.mean(axis=1)
         n = max(len(x) for x, _ in batch)
         cx, _, _ = _chunks([x for x, _ in batch], [y for _, y in batch], n)
         self._cached = self._expert_norm(cx)
@@ -237,6 +282,7 @@ class Experts(Scheme):
         finally:
             self._cached = None
             self._batch_loss = None
+            self._batch_mean = None
 
     def _fit(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
         if self.config.combiner_rule == "sgd":
@@ -278,17 +324,20 @@ class Experts(Scheme):
     def _fit_rollout(self) -> str:
         """``rollout``: the members' free-run errors on the batch are added to their sums
         and the combiner set from them (:meth:`_rollout_weights`); the bias stays 0."""
-        if self._batch_loss is None:
+        if self._batch_loss is None or self._batch_mean is None:
             return ""
         loss = (
             self._batch_loss if self.rollout_loss is None else self.rollout_loss + self._batch_loss
         )
-        if not np.isfinite(loss).all():
+        row = self._batch_mean[None]
+        rows = row if self.rollout_batches is None else np.concatenate([self.rollout_batches, row])
+        if not (np.isfinite(loss).all() and np.isfinite(rows).all()):
             return "non-finite free-run error"
         with torch.no_grad():
-            self.combiner.weight.copy_(self._rollout_weights(loss))
+            self.combiner.weight.copy_(self._rollout_weights(loss, rows))
             self.combiner.bias.zero_()
         self.rollout_loss = loss
+        self.rollout_batches = rows
         return ""
 
     def _fit_new_user(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
@@ -306,11 +355,12 @@ class Experts(Scheme):
             *super()._saved(),
             None if self.precision is None else self.precision.copy(),
             None if self.rollout_loss is None else self.rollout_loss.copy(),
+            None if self.rollout_batches is None else self.rollout_batches.copy(),
         )
 
     def _restore(self, saved: Any) -> None:
         super()._restore(saved)
-        self.precision, self.rollout_loss = saved[2], saved[3]
+        self.precision, self.rollout_loss, self.rollout_batches = saved[2], saved[3], saved[4]
 
     def weights(self) -> np.ndarray:
         """``(M [+1],)``: the combiner's mean absolute weight on each member (the
@@ -335,6 +385,8 @@ class Experts(Scheme):
             out["combiner_precision"] = self.precision.copy()
         if self.rollout_loss is not None:
             out["combiner_rollout_loss"] = self.rollout_loss.copy()
+        if self.rollout_batches is not None:
+            out["combiner_rollout_batches"] = self.rollout_batches.copy()
         return out
 
     @classmethod
@@ -344,6 +396,12 @@ class Experts(Scheme):
         n = int(config.get("n_experts", 0))
         m = cls(spec, _scheme_config(config.get("scheme", {})), n)
         m.expert_names = list(config.get("expert_names", m.expert_names))
+        saved = config.get("expert_configs")
+        if isinstance(saved, list) and len(saved) == n:  # (files from before: all 1 x 50)
+            try:
+                m.expert_models = [LSTMReparam.create(spec, **c) for c in saved]
+            except (TypeError, ValueError) as err:
+                raise ModelError(f"bad expert_configs in the model's config ({err})") from None
         n_in = STEP_SIZE * (n + (1 if cls.with_new_user else 0))
         m.combiner = nn.Linear(max(n_in, STEP_SIZE), STEP_SIZE)
         m.load_arrays(arrays)
@@ -354,6 +412,8 @@ class Experts(Scheme):
             m.precision = np.array(arrays["combiner_precision"], dtype=np.float64)
         if "combiner_rollout_loss" in arrays:
             m.rollout_loss = np.array(arrays["combiner_rollout_loss"], dtype=np.float64)
+        if "combiner_rollout_batches" in arrays:
+            m.rollout_batches = np.array(arrays["combiner_rollout_batches"], dtype=np.float64)
         return m
 
     # ------------------------------------------------------------------ step interface
@@ -518,17 +578,33 @@ class Experts(Scheme):
         self._stack_last = (out, h_new, c_new)
         return y.numpy().T.astype(np.float64) * self.out_std + self.out_mean, out
 
+    def _live(self) -> np.ndarray:
+        """``(members,)``: which members the combiner reads (a block of weights not all
+        0); the others' steps change nothing the scheme outputs and are skipped, when
+        the members cannot be stacked (else all run, as the stacked step runs them, so
+        that the step's and :meth:`predict_sequence`'s states agree)."""
+        w = self.combiner.weight.detach()
+        if self.stacked_weights() is not None:
+            return np.ones(w.shape[1] // STEP_SIZE, dtype=bool)
+        k = w.shape[1] // STEP_SIZE
+        return (w.view(STEP_SIZE, k, STEP_SIZE).abs().sum(dim=(0, 2)) > 0).numpy()
+
     def _step_members(self, x: np.ndarray, state: State) -> tuple[np.ndarray, State]:
-        """One step of each member after the other, then the combiner (the reference)."""
+        """One step of each member after the other, then the combiner (the reference).
+        A member the combiner does not read (:meth:`_live`: members that cannot be
+        stacked) is not stepped: its output is 0 and its state stays as it was."""
         parts, new = self._split(state), []
         outs = []
-        for e, st in zip(self.expert_models, parts, strict=False):
-            p, s2 = e.step(x, st)
-            outs.append(self.norm_out(p))
-            new += list(s2)
+        live = self._live()
+        members: list[DynamicsModel] = list(self.expert_models)
         if self.with_new_user:
-            nu = self._new_user_model()
-            p, s2 = nu.step(x, parts[-1])
+            members.append(self._new_user_model())
+        for i, (e, st) in enumerate(zip(members, parts, strict=False)):
+            if not live[i]:
+                outs.append(np.zeros((len(x), STEP_SIZE), np.float32))
+                new += list(st)
+                continue
+            p, s2 = e.step(x, st)
             outs.append(self.norm_out(p))
             new += list(s2)
         z = np.concatenate(outs, axis=1) if outs else np.zeros((len(x), 0), np.float32)
@@ -543,12 +619,16 @@ class Experts(Scheme):
         st = self.initial_state(b) if state is None else state
         parts, new, outs = self._split(st), [], []
         x = np.asarray(inputs, dtype=np.float32)
-        for e, s in zip(self.expert_models, parts, strict=False):
-            p, s2 = e.predict_sequence(x, s)
-            outs.append(self.norm_out(p))
-            new += list(s2)
+        live = self._live()
+        members: list[DynamicsModel] = list(self.expert_models)
         if self.with_new_user:
-            p, s2 = self._new_user_model().predict_sequence(x, parts[-1])
+            members.append(self._new_user_model())
+        for i, (e, s) in enumerate(zip(members, parts, strict=False)):
+            if not live[i]:  # not read by the combiner: not run (as in _step_members)
+                outs.append(np.zeros((*x.shape[:2], STEP_SIZE), np.float32))
+                new += list(s)
+                continue
+            p, s2 = e.predict_sequence(x, s)
             outs.append(self.norm_out(p))
             new += list(s2)
         z = np.concatenate(outs, axis=-1) if outs else np.zeros((*x.shape[:2], 0), np.float32)
