@@ -44,7 +44,11 @@ SMALL = NavigationConfig(
     mpc=MPCConfig(horizon_steps=10, n_candidates=16),
     max_time_s=60.0,
     workers=1,
+    ping_agnostic="member",  # PING's members all 1 x 50: the stacked executor's case
 )
+PLANNER = dataclasses.replace(SMALL, ping_agnostic="planner")
+"""PING with mpc_agnostic's 2 x 100 model as its person-agnostic member (the default):
+members of two sizes, which do not stack."""
 KEYS = ("reward", "on_path_fraction", "large_deviations", "arrived", "n_instructions")
 
 
@@ -64,6 +68,16 @@ def test_a_batch_of_one_is_the_walk_alone(models: dict[str, object]) -> None:
         assert np.array_equal(alone.true, batched.true), policy
         assert np.array_equal(alone.est, batched.est), policy
         assert alone.events == batched.events, policy
+
+
+def test_ping_over_members_of_two_sizes_walks_the_same_batched_or_not() -> None:
+    models = train_models(PLANNER)
+    pairs = [(i, "ping") for i in range(2)]
+    batched = run_batch(BatchTask(pairs, PLANNER, models))
+    for (i, p), row in zip(pairs, batched, strict=True):
+        alone = run_trial(TrialTask(i, p, PLANNER, models))
+        assert {k: row[k] for k in KEYS} == {k: alone[k] for k in KEYS}, (i, p)
+        assert row["_log"] == alone["_log"], (i, p)
 
 
 def test_navcog_walks_are_the_same_batched_or_not(models: dict[str, object]) -> None:

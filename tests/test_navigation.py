@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pingnav.experiments.navigation import (
@@ -64,7 +65,7 @@ def test_a_trial_is_deterministic_for_its_seed(models: dict[str, object]) -> Non
     assert other["_log"]["true"] != a["_log"]["true"]
 
 
-def test_chained_training_gives_the_same_experts(models: dict[str, object]) -> None:
+def test_chained_training_gives_the_same_experts() -> None:
     """With the 2 x 100 model to train, the agnostic member and the experts that start
     from it train as one chain beside it; they are the very models trained in two
     rounds (the plan without the 2 x 100 model)."""
@@ -72,7 +73,11 @@ def test_chained_training_gives_the_same_experts(models: dict[str, object]) -> N
 
     import torch
 
-    apart = train_models(replace(SMALL, policies=("navcog", "ping")))
+    # PING's own 1 x 50 person-agnostic member (with the planner's model in its place,
+    # the 2 x 100 model is trained for PING too, and there is no second round)
+    own = replace(SMALL, ping_agnostic="member")
+    models = train_models(own)
+    apart = train_models(replace(own, policies=("navcog", "ping")))
     assert "agnostic" in models and "agnostic" not in apart
     assert models["expert_names"] == apart["expert_names"]
     for a, b in zip(models["experts"], apart["experts"], strict=True):  # type: ignore[call-overload]
@@ -121,3 +126,39 @@ def test_the_batches_share_every_policy() -> None:
     pairs = [(i, p) for i in range(7) for p in POLICIES]
     assert len(POLICIES) == 3
     assert balanced_shares(pairs, 2) == [pairs[0::2], pairs[1::2]]
+
+
+def test_ping_can_take_the_planner_model_as_its_agnostic_member_and_a_gate() -> None:
+    """``ping_agnostic="planner"``: mpc_agnostic's model in the member's place (trained
+    even when mpc_agnostic is not walked); ``ping_gate``: the walks' experts gated."""
+    from dataclasses import replace
+
+    from click.testing import CliRunner
+
+    from pingnav.cli import cli
+    from pingnav.cli.experiments import PING_AGNOSTIC, PING_GATE
+    from pingnav.experiments.navigation import fresh_experts
+    from pingnav.personalization.base import AGNOSTIC
+
+    cfg = replace(SMALL, policies=("navcog", "ping"), ping_agnostic="planner", ping_gate=0.9)
+    models = train_models(cfg)
+    i = models["expert_names"].index(AGNOSTIC)  # type: ignore[attr-defined]
+    member = models["experts"][i]  # type: ignore[index]
+    assert member.config.layers == 2 and member.config.hidden == 100  # the planner's model
+    assert member.config.rollout_weight == cfg.rollout_weight
+    others = [e for j, e in enumerate(models["experts"]) if j != i]  # type: ignore[arg-type]
+    assert all(e.config.layers == 1 and e.config.hidden == 50 for e in others)
+    sc = fresh_experts(models)
+    assert sc.config.rollout_gate == 0.9
+    w = sc.weights()
+    assert w[i] > 0 and np.all(np.delete(w, i) == 0.0)  # the gate: all on the agnostic member
+    res = run_trial(TrialTask(0, "ping", cfg, models))
+    assert res["n_instructions"] > 0
+    d = NavigationConfig()
+    assert (d.ping_agnostic, d.ping_gate) == (PING_AGNOSTIC, PING_GATE)
+    for bad, match in (({"ping_agnostic": "own"}, "ping_agnostic must be one of"),
+                       ({"ping_gate": 1.0}, "ping_gate must be in")):  # fmt: skip
+        with pytest.raises(NavigationError, match=match):
+            NavigationConfig(**bad)  # type: ignore[arg-type]
+    r = CliRunner().invoke(cli, ["experiment", "navigation", "--out", "x", "--ping-gate", "1"])
+    assert r.exit_code == 2 and "--ping-gate" in r.output

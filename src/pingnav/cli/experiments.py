@@ -72,6 +72,35 @@ def rollout_weight_options(f: Any) -> Any:
     )(f)
 
 
+PING_AGNOSTIC = "planner"
+"""The default of ``--ping-agnostic`` (``NavigationConfig.ping_agnostic``'s)."""
+PING_GATE = 0.99
+"""The default of ``--ping-gate`` (``NavigationConfig.ping_gate``'s)."""
+
+
+def ping_member_options(f: Any) -> Any:
+    """``--ping-agnostic`` and ``--ping-gate``: PING's person-agnostic member and the gate
+    of its combiner (``NavigationConfig.ping_agnostic``, ``ping_gate``; their defaults
+    are :data:`PING_AGNOSTIC` and :data:`PING_GATE`)."""
+    f = click.option(
+        "--ping-gate",
+        type=Finite(0.0, 1.0, min_closed=True, max_open=True),
+        default=PING_GATE,
+        show_default=True,
+        help="Confidence at which a member of PING's experts (or its new-user model) must "
+        "have beaten the person-agnostic member's free runs, by a one-sided paired t-test "
+        "over 3 batches or more, before it gets any weight (0: no gate).",
+    )(f)
+    return click.option(
+        "--ping-agnostic",
+        type=click.Choice(("member", "planner")),
+        default=PING_AGNOSTIC,
+        show_default=True,
+        help="PING's person-agnostic member: its own 1 x 50 LSTM (member) or mpc_agnostic's "
+        "2 x 100 model (planner).",
+    )(f)
+
+
 # ---------------------------------------------------------------------------- demo
 @cli.command()
 @writes_folder()
@@ -676,6 +705,7 @@ def experiment_adaptation(
 @cohort_explore_option
 @instruction_memory_option
 @rollout_weight_options
+@ping_member_options
 @route_options(routes=True)
 @click.option(
     "--batch/--no-batch",
@@ -701,6 +731,8 @@ def experiment_navigation(
     instruction_memory: bool,
     rollout_weight: float,
     member_rollout_weight: float,
+    ping_agnostic: str,
+    ping_gate: float,
     map_spec: str | None,
     start: str | None,
     goal: str | None,
@@ -741,6 +773,8 @@ def experiment_navigation(
         instruction_memory=instruction_memory,
         rollout_weight=rollout_weight,
         member_rollout_weight=member_rollout_weight,
+        ping_agnostic=ping_agnostic,
+        ping_gate=ping_gate,
         mpc=mpc,
         wide=population == "wide",
         batch=batch,

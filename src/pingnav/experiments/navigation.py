@@ -9,7 +9,11 @@ sensor and localizer seeds:
 - ``mpc_agnostic``: the PING agent's MPC over a person-agnostic LSTM on the reparameterized
   state (2 x 100), trained on the whole cohort, never updated;
 - ``ping``: the PING agent with weighted experts (one person-specific expert per cohort
-  user, clustered to ``max_experts``), adapted online every 30 s;
+  user, clustered to ``max_experts``, and a person-agnostic member: by default
+  ``mpc_agnostic``'s model, :attr:`NavigationConfig.ping_agnostic`), adapted online every
+  30 s; by default a gate keeps all the weight on the person-agnostic member until
+  another member has beaten its free runs at 0.99 confidence
+  (:attr:`NavigationConfig.ping_gate`);
 
 and, when asked for, the baselines and bounds of issue 14 (docs/planning.md):
 
@@ -69,6 +73,8 @@ POLICIES = ("navcog", "mpc_agnostic", "ping")
 BOUND_POLICIES = ("navcog_tuned", "oracle_timing", "mpc_oracle")
 """Baselines and bounds of issue 14, run when asked for (``--policies``)."""
 KNOWN_POLICIES = POLICIES + BOUND_POLICIES
+PING_AGNOSTIC = ("member", "planner")
+"""What :attr:`NavigationConfig.ping_agnostic` may be."""
 MODEL_POLICIES = frozenset({"mpc_agnostic", "ping"})
 """The policies that need the learned models."""
 ROUTE_NAMES = ("route1", "route2", "route3")
@@ -114,6 +120,16 @@ class NavigationConfig:
     member_rollout_weight: float = 0.0
     """The same for PING's members (:attr:`pingnav.personalization.base.SchemeConfig.
     member_rollout_weight`); 0, since no weight was better on the validation seeds."""
+    ping_agnostic: str = "planner"
+    """PING's person-agnostic member: ``member`` (the experts' own, a 1 x 50 LSTM trained
+    as they are) or ``planner`` (``mpc_agnostic``'s model, in the member's place; the
+    experts still start from the 1 x 50 member). ``planner`` with :attr:`ping_gate`
+    0.99 was chosen on validation seeds 1000 and 1001 (docs/planning.md, "A gate on the
+    combiner")."""
+    ping_gate: float = 0.99
+    """The confidence at which a member of PING's experts (or its new-user model) must
+    have beaten the person-agnostic member's free runs before it gets weight
+    (:attr:`pingnav.personalization.base.SchemeConfig.rollout_gate`; 0: no gate)."""
     seed: int = 0
     """Root seed of the trials."""
     workers: int = 2
@@ -142,6 +158,31 @@ class NavigationConfig:
             w = getattr(self, name)
             if not (math.isfinite(w) and w >= 0):
                 raise NavigationError(f"{name} must be a finite number >= 0, not {w}")
+        if self.ping_agnostic not in PING_AGNOSTIC:
+            raise NavigationError(
+                f"ping_agnostic must be one of {', '.join(PING_AGNOSTIC)}, not "
+                f"{self.ping_agnostic!r}"
+            )
+        if not 0.0 <= self.ping_gate < 1.0:
+            raise NavigationError(f"ping_gate must be in [0, 1), not {self.ping_gate}")
+
+    def scheme_config(self) -> Any:
+        """The configuration PING's weighted experts are trained with."""
+        from pingnav.personalization.schemes import SchemeConfig
+
+        return replace(
+            SchemeConfig(),
+            expert_updates=self.model_updates,
+            seed=self.seed,
+            member_rollout_weight=self.member_rollout_weight,
+        )
+
+    def adapt_config(self) -> Any:
+        """The configuration PING's weighted experts adapt with, walk by walk
+        (:func:`fresh_experts`): the defaults, and the gate."""
+        from pingnav.personalization.schemes import SchemeConfig
+
+        return replace(SchemeConfig(), rollout_gate=self.ping_gate)
 
 
 def walk_routes(cfg: NavigationConfig) -> tuple[Any, dict[str, Any]]:
@@ -373,10 +414,11 @@ def run_batch(task: BatchTask) -> list[dict[str, Any]]:
 
 
 def fresh_experts(models: dict[str, Any]) -> Any:
-    """A new experts scheme over the pretrained experts of ``models`` (not yet adapted)."""
+    """A new experts scheme over the pretrained experts of ``models`` (not yet adapted),
+    with their ``scheme`` configuration (default: :class:`SchemeConfig`'s)."""
     from pingnav.personalization.schemes import SchemeConfig, make_scheme
 
-    sc = make_scheme("experts", models["spec"], SchemeConfig())
+    sc = make_scheme("experts", models["spec"], models.get("scheme") or SchemeConfig())
     sc.in_mean, sc.in_std, sc.out_mean, sc.out_std = models["units"]
     sc.set_experts(models["experts"], models["expert_names"])  # type: ignore[attr-defined]
     return sc
@@ -481,7 +523,8 @@ def train_models(
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
     from pingnav.engine.cohort import CohortConfig
-    from pingnav.personalization.schemes import SchemeConfig, expert_plan, make_scheme
+    from pingnav.personalization.base import AGNOSTIC
+    from pingnav.personalization.schemes import expert_plan, make_scheme
 
     out: dict[str, Any] = {}
     needs = set(cfg.policies) & MODEL_POLICIES
@@ -506,14 +549,10 @@ def train_models(
     spec = FeatureSpec()
     ts = build_transitions(ds, spec, plan, pose="est")
     out["spec"] = spec
-    sc_cfg = replace(
-        SchemeConfig(),
-        expert_updates=cfg.model_updates,
-        seed=cfg.seed,
-        member_rollout_weight=cfg.member_rollout_weight,
-    )
+    sc_cfg = cfg.scheme_config()
+    planner_member = "ping" in needs and cfg.ping_agnostic == "planner"
     jobs: list[TrainJob] = []
-    if "mpc_agnostic" in needs:
+    if "mpc_agnostic" in needs or planner_member:
         jobs.append(
             TrainJob(
                 "agnostic",
@@ -566,8 +605,11 @@ def train_models(
         units = make_scheme("experts", spec, sc_cfg)
         units.set_units(ts)
         names = [m.name for m in members]
-        out["experts"] = [by[n] for n in names]
+        out["experts"] = [
+            by["agnostic"] if planner_member and n == AGNOSTIC else by[n] for n in names
+        ]
         out["expert_names"] = names
+        out["scheme"] = cfg.adapt_config()
         out["units"] = (units.in_mean, units.in_std, units.out_mean, units.out_std)
     return out
 
