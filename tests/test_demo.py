@@ -43,7 +43,7 @@ def test_demo_writes_its_report_and_metrics(demo_run: tuple[Path, Path, str]) ->
     assert m["ping_agent"]["n_updates"] == len(ad["minutes"]) - 1 >= 1
     assert ad["minutes"][0] == 0 and ad["minutes"] == sorted(ad["minutes"])
     assert all(len(v) == len(ad["minutes"]) for v in ad["epe_m"].values())
-    assert m["cache"] == {"cohort": "built", "experts": "built"}
+    assert m["cache"] == {"cohort": "built", "experts": "built", "planner": "built"}
     run = json.loads((out / "run.json").read_text())
     assert run["seeds"] == {"user": 2018, "cohort": 0} and run["dependencies"]["torch"]
     assert json.loads((out / "config.json").read_text())["route"] == "route1"
@@ -65,7 +65,7 @@ def test_demo_rerun_reuses_the_cache_and_gives_the_same_walks(
     assert main(["demo", "--quick", "--out", str(again)]) == 0
     a = json.loads((out / "metrics.json").read_text())
     b = json.loads((again / "metrics.json").read_text())
-    assert b["cache"] == {"cohort": "reused", "experts": "reused"}
+    assert b["cache"] == {"cohort": "reused", "experts": "reused", "planner": "reused"}
     assert a["policies"] == b["policies"] and a["adaptation"] == b["adaptation"]
 
 

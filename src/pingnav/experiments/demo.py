@@ -5,7 +5,11 @@ simulated user, on the embedded building.
    under NavCog's rules, with the localizer in the loop) is generated, or reused from the
    cache (:mod:`pingnav.cache`, keyed by its config and the code version).
 2. The weighted-experts model is pretrained on it: one person-specific 1 x 50 LSTM per
-   cohort user, learned from the estimated poses the app logs (cached the same way).
+   cohort user, learned from the estimated poses the app logs, and, as in the navigation
+   evaluation, the person-agnostic 2 x 100 free-run LSTM of ``mpc_agnostic`` as the
+   person-agnostic member (``ping_agnostic``), with the combiner's gate
+   (``ping_gate``: no other member gets weight before it has beaten that one's free runs
+   at 0.99 confidence); all cached the same way.
 3. A new user, drawn from the wide population (reaction time, turn slow-down, veering and
    over-rotation spread twice as wide as the study's), walks ``route`` twice with the same
    walker, sensor and localizer seeds: guided by PING (NavCog's rules for the first 30 s,
@@ -27,7 +31,8 @@ metrics), ``metrics.json``, ``config.json``, ``run.json`` (versions, machine, se
 ``n_instructions``), ``ping_agent`` (``n_updates``, ``rejected_updates``,
 ``decision_ms_median``, ``n_decisions``), ``adaptation`` (``minutes`` and
 ``epe_m[horizon_s]``, ``ade_m[horizon_s]`` lists, one entry per update, the first before
-any; ``n_windows``), ``cache`` (``cohort``, ``experts``: ``reused`` or ``built``) and
+any; ``n_windows``), ``cache`` (``cohort``, ``experts`` and, with the planner member, ``planner``:
+``reused`` or ``built``) and
 ``seconds`` (per step and ``total``).
 """
 
@@ -78,6 +83,14 @@ class DemoConfig:
     """A walk ends unarrived after this long [s]."""
     horizons_s: tuple[float, ...] = (5.0, 10.0, 20.0)
     """Horizons of the adaptation curve [s]."""
+    ping_agnostic: str = "planner"
+    """PING's person-agnostic member, as
+    :attr:`pingnav.experiments.navigation.NavigationConfig.ping_agnostic` (the
+    evaluation's default): ``planner`` (the 2 x 100 free-run LSTM, trained on the cohort
+    with ``expert_updates`` updates) or ``member`` (the experts' own 1 x 50 one)."""
+    ping_gate: float = 0.99
+    """The combiner's gate, as :attr:`pingnav.experiments.navigation.NavigationConfig.
+    ping_gate` (0: none)."""
 
     def quick(self) -> DemoConfig:
         """A first look in about a minute: 3 cohort users walking routes 1 and 2, 200
@@ -95,20 +108,25 @@ class DemoConfig:
 
         if self.route not in ROUTES:
             raise DemoError(f"unknown route {self.route!r}; known: {', '.join(ROUTES)}")
+        if self.ping_agnostic not in ("member", "planner"):
+            raise DemoError(f"ping_agnostic must be member or planner, not {self.ping_agnostic!r}")
+        if not 0.0 <= self.ping_gate < 1.0:
+            raise DemoError(f"ping_gate must be in [0, 1), not {self.ping_gate}")
 
 
 def pretrained_experts(
     cfg: DemoConfig, *, fresh: bool = False, progress: Progress | None = None
 ) -> tuple[dict[str, Any], dict[str, bool]]:
-    """The cohort (cached) and the experts pretrained on it (cached): the ``models``
-    mapping of :func:`pingnav.experiments.navigation.guided_walk`, and which of the two
-    came from the cache."""
+    """The cohort (cached) and the experts pretrained on it (cached; with ``planner``, the
+    2 x 100 free-run model too, in the person-agnostic member's place): the ``models``
+    mapping of :func:`pingnav.experiments.navigation.guided_walk` (with the adaptation's
+    ``scheme`` configuration: the gate), and which parts came from the cache."""
     from pingnav.building.default import default_building
     from pingnav.cache import cached_cohort, cached_dir
     from pingnav.dynamics.base import load_model, save_model
     from pingnav.dynamics.spec import FeatureSpec
     from pingnav.dynamics.transitions import build_transitions
-    from pingnav.experiments.navigation import expert_models
+    from pingnav.experiments.navigation import NavigationConfig, expert_models
     from pingnav.personalization.schemes import SchemeConfig
 
     def tick(stage: str) -> Callable[[int, int], None] | None:
@@ -138,8 +156,40 @@ def pretrained_experts(
         raise DemoError(
             f"the cached experts in {folder} cannot be loaded ({e}); run again with --fresh"
         ) from None
-    models = {"spec": spec, "experts": experts, "expert_names": names, "units": units_t}
-    return models, {"cohort": cohort_reused, "experts": experts_reused}
+    reused = {"cohort": cohort_reused, "experts": experts_reused}
+    if cfg.ping_agnostic == "planner":
+        from pingnav.experiments.navigation import TrainJob, train_job
+        from pingnav.personalization.base import AGNOSTIC
+
+        weight = NavigationConfig().rollout_weight
+
+        def build_planner(folder: Path) -> None:
+            ts = build_transitions(ds, spec, default_building(), pose="est")
+            job = TrainJob("agnostic", ts, sc_cfg, 0, cfg.expert_updates, rollout_weight=weight)
+            if progress is not None:
+                progress("planner model", 0, 1)
+            save_model(train_job(job), folder / "planner.npz")
+            if progress is not None:
+                progress("planner model", 1, 1)
+
+        key = {"cohort": cfg.cohort, "updates": cfg.expert_updates, "rollout_weight": weight}
+        pfolder, reused["planner"] = cached_dir("planner", key, build_planner, fresh=fresh)
+        try:
+            planner = load_model(pfolder / "planner.npz", spec)
+        except (OSError, ValueError, KeyError, PingnavError) as e:
+            raise DemoError(
+                f"the cached planner model in {pfolder} cannot be loaded ({e}); run again "
+                "with --fresh"
+            ) from None
+        experts = [planner if n == AGNOSTIC else e for n, e in zip(names, experts, strict=True)]
+    models = {
+        "spec": spec,
+        "experts": experts,
+        "expert_names": names,
+        "units": units_t,
+        "scheme": replace(SchemeConfig(), rollout_gate=cfg.ping_gate),
+    }
+    return models, reused
 
 
 def run_demo(

@@ -446,7 +446,10 @@ def load_experts(config: ServiceConfig, say: Any = print) -> dict[str, Any]:
     from pingnav.cache import cache_root
     from pingnav.experiments.demo import DemoConfig, pretrained_experts
 
-    demo = DemoConfig()
+    # PING as the service was measured with (docs/service.md): the experts' own 1 x 50
+    # person-agnostic member, which stacks with them, and no gate; not yet the
+    # evaluation's planner member and gate (docs/planning.md, "A gate on the combiner")
+    demo = DemoConfig(ping_agnostic="member", ping_gate=0.0)
     if config.experts == "quick":
         demo = demo.quick()
     if config.cohort_users:
