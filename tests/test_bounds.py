@@ -116,3 +116,21 @@ def test_mpc_oracle_turns_a_slow_reactor_earlier_and_never_draws_the_walks_noise
 def test_oracle_config_rejects_no_replicates() -> None:
     with pytest.raises(ValueError):
         OracleConfig(replicates=0)
+
+
+def test_the_oracle_can_be_widened_with_words_the_rules_would_not_say() -> None:
+    from dataclasses import replace
+
+    wide = replace(CFG, oracle=OracleConfig(extra_words=("slight_left", "slight_right")))
+    walk, planner = new_walk(0, "mpc_oracle", wide, {}, "route1")
+    assert isinstance(planner, OraclePlanner)
+    for _ in range(400):  # 40 s: decisions past the start
+        walk.step()
+    labels = {c for d in planner.decisions for c, _ in d["candidates"]}
+    assert {"say slight_turn left", "say slight_turn right"} <= labels
+    plain, base = new_walk(0, "mpc_oracle", CFG, {}, "route1")
+    for _ in range(400):
+        plain.step()
+    assert not any("slight_turn" in c for d in base.decisions for c, _ in d["candidates"])
+    with pytest.raises(ValueError, match="extra_words: unknown or not allowed 'forward'"):
+        OracleConfig(extra_words=("forward",))

@@ -16,7 +16,10 @@ The candidates, like MPC's re-timings of NavCog's sequence:
   next decision by default, held again by a later decision at most ``pending_s``);
 - ``say X``: a word X that the rules say in the default rollouts within ``lookahead_s``
   (at most ``max_candidates`` of them, the first ones) is said now; the rules' later
-  utterance of the same vocabulary word is then dropped (within ``suppress_s``).
+  utterance of the same vocabulary word is then dropped (within ``suppress_s``);
+- ``say W`` for each vocabulary word W of ``extra_words`` (none by default; for example
+  ``("slight_left", "slight_right")``, heading corrections): a word the rules would not
+  say, said now, which widens what the planner may say beyond re-timings.
 
 Each rollout is scored with :class:`~pingnav.mdp.reward.RouteReward` on the copy's *true*
 poses every 0.5 s (0 after arriving); the best mean return is taken when it beats the
@@ -37,7 +40,13 @@ from pingnav.building.route import Route
 from pingnav.mdp.actions import Instruction
 from pingnav.mdp.guidance import Observation
 from pingnav.mdp.reward import RouteReward
-from pingnav.mdp.vocabulary import SILENCE_INDEX, nearest_index
+from pingnav.mdp.vocabulary import (
+    SILENCE_INDEX,
+    VOCABULARY_NAMES,
+    index_of,
+    instruction_of,
+    nearest_index,
+)
 from pingnav.planning.navcog import NavCogConfig, NavCogPolicy
 
 __all__ = ["TIMING_GRID", "OracleConfig", "OraclePlanner", "timing_configs"]
@@ -90,10 +99,20 @@ class OracleConfig:
     """A held word is forgotten after this long [s]."""
     warmup_s: float = 0.0
     """The rules alone for this long after the start [s]."""
+    extra_words: tuple[str, ...] = ()
+    """Vocabulary words (:data:`~pingnav.mdp.vocabulary.VOCABULARY_NAMES`, not silence,
+    forward or the floor change) also tried at every decision, said now."""
 
     def __post_init__(self) -> None:
         if self.replicates < 1 or self.max_candidates < 0 or self.horizon_s <= 0:
             raise ValueError("replicates >= 1, max_candidates >= 0 and horizon_s > 0")
+        allowed = set(VOCABULARY_NAMES) - {"silence", "forward", "floor_change"}
+        bad = [w for w in self.extra_words if w not in allowed]
+        if bad:
+            raise ValueError(
+                f"extra_words: unknown or not allowed {', '.join(map(repr, bad))}; allowed: "
+                f"{', '.join(sorted(allowed))}"
+            )
 
 
 @dataclass
@@ -226,6 +245,11 @@ class OraclePlanner:
             if k not in seen and len(seen) < c.max_candidates:
                 seen.add(k)
                 cands.append(ins)
+        for name in c.extra_words:  # words the rules would not say now
+            k = index_of(name)
+            if k not in seen:
+                seen.add(k)
+                cands.append(instruction_of(k))
         rows: list[tuple[float, str | Instruction]] = []
         for cand in cands:
             score, _ = self._score(cand, obs, seeds)
