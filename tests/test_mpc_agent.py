@@ -915,3 +915,20 @@ def test_agent_modes_need_the_right_model(tiny_model: DynamicsModel) -> None:
         PINGAgent(tiny_model, AgentConfig(mode="ping"), np.random.default_rng(0))
     with pytest.raises(ValueError, match="mode must be"):
         AgentConfig(mode="greedy")
+
+
+def test_extra_words_each_get_one_candidate_said_at_the_first_free_step() -> None:
+    cfg = MPCConfig(horizon_steps=20, n_candidates=16, extra_words=("slight_left", "slight_right"))
+    p = planner(l_plan()[1], config=cfg)
+    default = np.zeros(20, dtype=np.int64)
+    default[6] = LEFT
+    for busy in (0, 3):
+        seqs = p.candidates(busy, default, np.random.default_rng(0))
+        assert seqs.shape == (16, 20)
+        for k, name in zip((2, 3), ("slight_left", "slight_right"), strict=True):
+            row = seqs[k]  # after the default and the silence (no previous plan)
+            assert row[busy] == index_of(name) and not row[:busy].any()
+            assert np.array_equal(row, p.sanitize(row, busy))  # the speech constraint
+    assert not p.silent_now_certain(np.zeros(20, dtype=np.int64))
+    with pytest.raises(ValueError, match="extra_words: unknown or not allowed 'forward'"):
+        MPCConfig(extra_words=("forward",))

@@ -22,6 +22,8 @@ sequences of ``horizon_steps`` (40 x 0.5 s = 20 s by default):
    - ``uniform``: at every step where no speech is playing, an instruction is drawn with
      probability ``p_instruction`` (uniformly from ``random_actions``: by default the
      vocabulary without silence), and the steps its utterance lasts stay silent.
+4. with ``extra_words`` (none by default), one sequence per word: the word at the first
+   free step, then the default's sequence (heading corrections the rules would not give).
 
 Every candidate obeys the speech constraint (no instruction while one plays, including the
 one playing now). All candidates are rolled out in one batch through the dynamics model
@@ -46,6 +48,7 @@ import numpy as np
 
 from pingnav.dynamics.base import DynamicsModel
 from pingnav.dynamics.rollout import Cursor, FeaturesFn
+from pingnav.mdp.vocabulary import VOCABULARY_NAMES, index_of
 from pingnav.planning.batch import (
     StepHandle,
     Steps,
@@ -105,10 +108,23 @@ class MPCConfig:
     """The default policy's sequence is kept unless another candidate's predicted return
     beats it by this much (reward units: 1 = one step of -1). A model's small errors then
     cannot talk the planner into instructions the walker does not need."""
+    extra_words: tuple[str, ...] = ()
+    """Vocabulary words (:data:`~pingnav.mdp.vocabulary.VOCABULARY_NAMES`, not silence,
+    forward or the floor change) that each get one candidate at every decision: the word
+    said at the first free step, then the default's sequence (what overlaps it left out).
+    Words the rules would not say now, e.g. ``("slight_left", "slight_right")``: heading
+    corrections; none by default (re-timings only)."""
 
     def __post_init__(self) -> None:
-        if self.horizon_steps < 1 or self.n_candidates < 3:
-            raise ValueError("horizon_steps must be >= 1 and n_candidates >= 3")
+        if self.horizon_steps < 1 or self.n_candidates < 3 + len(self.extra_words):
+            raise ValueError("horizon_steps must be >= 1 and n_candidates >= 3 + extra words")
+        allowed = set(VOCABULARY_NAMES) - {"silence", "forward", "floor_change"}
+        bad = [w for w in self.extra_words if w not in allowed]
+        if bad:
+            raise ValueError(
+                f"extra_words: unknown or not allowed {', '.join(map(repr, bad))}; allowed: "
+                f"{', '.join(sorted(allowed))}"
+            )
         if not 0.0 <= self.p_instruction <= 1.0 or not 0.0 < self.gamma <= 1.0:
             raise ValueError("p_instruction must be in [0, 1] and gamma in (0, 1]")
         if self.sampling not in ("perturb", "uniform"):
@@ -289,6 +305,11 @@ class MPCPlanner:
             shifted = np.concatenate([self.previous[1:], [0]])
             rows.append(self.sanitize(shifted, busy_steps))
         rows.append(np.zeros(length, dtype=np.int64))  # silence throughout
+        first = min(max(int(busy_steps), 0), length - 1)
+        for name in cfg.extra_words:  # the word at the first free step, then the default
+            row = rows[0].copy()
+            row[first] = index_of(name)
+            rows.append(self.sanitize(row, busy_steps))
         n_rand = cfg.n_candidates - len(rows)
         if cfg.sampling == "perturb" and rows[0].any():
             rand = self.perturbed_sequences(n_rand, busy_steps, rows[0], rng)
@@ -305,14 +326,16 @@ class MPCPlanner:
         covers the first ``max_shift_steps + 1`` steps and is silent there, the shifted
         previous plan is silent at its first step, and the random candidates are
         re-timings of the default without extra instructions (``perturb`` sampling,
-        ``p_extra`` 0). The caller must not plan when the default is silent throughout
-        (``uniform`` candidates are drawn then; the agent stays silent)."""
+        ``p_extra`` 0, no ``extra_words``). The caller must not plan when the default is
+        silent throughout (``uniform`` candidates are drawn then; the agent stays
+        silent)."""
         cfg = self.config
         reach = min(cfg.max_shift_steps + 1, cfg.horizon_steps)
         return (
             cfg.skip_silent_now
             and cfg.sampling == "perturb"
             and cfg.p_extra == 0.0
+            and not cfg.extra_words
             and len(head) >= reach
             and not np.asarray(head[:reach]).any()
             and (self.previous is None or len(self.previous) < 2 or self.previous[1] == 0)
