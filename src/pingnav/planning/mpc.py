@@ -117,7 +117,9 @@ class MPCConfig:
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 1 or self.n_candidates < 3 + len(self.extra_words):
-            raise ValueError("horizon_steps must be >= 1 and n_candidates >= 3 + extra words")
+            raise ValueError(
+                f"horizon_steps must be >= 1 and n_candidates >= {3 + len(self.extra_words)}"
+            )
         allowed = set(VOCABULARY_NAMES) - {"silence", "forward", "floor_change"}
         bad = [w for w in self.extra_words if w not in allowed]
         if bad:
