@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from pingnav.experiments.navigation import NavigationConfig, new_walk, trial_route
+from pingnav.experiments.navigation import NavigationConfig, NavigationError, new_walk, trial_route
 from pingnav.mdp.actions import InstructionType
 from pingnav.mdp.vocabulary import PLANNER_VOCABULARY
 from pingnav.planning.exploring import ExploreConfig, ExploringPolicy
@@ -103,3 +103,29 @@ def test_models_learn_from_an_exploring_cohort_when_asked(monkeypatch: pytest.Mo
     assert seen and seen[0].explore == ExploreConfig()  # recorded under the exploring guide
     ds, _, _ = real(seen[0])
     assert ds.provenance["policy"] == "exploring"
+
+
+def test_heading_corrections_are_added_only_where_a_proceed_could_be() -> None:
+    """``correction_rate_per_min``: "slight left/right" the rules would not give, on
+    straight stretches at least ``add_gap_s`` after the last word; none by default, and
+    the default guide's stream is the one it was."""
+    from pingnav.mdp.vocabulary import index_of
+
+    c = ExploreConfig(correction_rate_per_min=6.0)
+    corr = {index_of("slight_left"), index_of("slight_right")}
+    walks = [_walk(i, c, 11 + i) for i in range(2)]
+    fixes = [ch for pol, _ in walks for ch in pol.changes if ch["kind"] == "correct"]
+    assert fixes and {ch["word"] for ch in fixes} <= corr
+    for pol, log in walks:
+        words = sorted(e.onset_s for e in log.events if not e.instruction.is_vibration)
+        for ch in (ch for ch in pol.changes if ch["kind"] == "correct"):
+            before = [t for t in words if t < ch["t_s"] - 1e-9]
+            assert not before or ch["t_s"] - before[-1] >= c.add_gap_s - 1e-9
+    plain, log = _walk(0, ExploreConfig(), 3)
+    again, log2 = _walk(0, ExploreConfig(correction_rate_per_min=0.0), 3)
+    assert not any(ch["kind"] == "correct" for ch in plain.changes)
+    assert again.changes == plain.changes and np.array_equal(log.true, log2.true)
+    with pytest.raises(ValueError, match="correction_rate_per_min must be >= 0"):
+        ExploreConfig(correction_rate_per_min=-1.0)
+    with pytest.raises(NavigationError, match="0 without cohort_explore"):
+        NavigationConfig(cohort_corrections_per_min=2.0)

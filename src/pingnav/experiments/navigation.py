@@ -106,6 +106,9 @@ class NavigationConfig:
     """Record that cohort under the exploring guide (NavCog's rules with words re-timed,
     dropped and added: :mod:`pingnav.planning.exploring`'s defaults), so that the models
     see what other instructions do; False: under NavCog's rules, as the paper's study."""
+    cohort_corrections_per_min: float = 0.0
+    """With ``cohort_explore``: heading corrections the exploring guide adds per minute
+    (:attr:`pingnav.planning.exploring.ExploreConfig.correction_rate_per_min`; 0: none)."""
     model_updates: int = 1500
     """SGD updates of the person-agnostic model and of each expert."""
     instruction_memory: bool = False
@@ -165,6 +168,11 @@ class NavigationConfig:
             )
         if not 0.0 <= self.ping_gate < 1.0:
             raise NavigationError(f"ping_gate must be in [0, 1), not {self.ping_gate}")
+        c = self.cohort_corrections_per_min
+        if not (math.isfinite(c) and c >= 0 and (c == 0 or self.cohort_explore)):
+            raise NavigationError(
+                f"cohort_corrections_per_min must be >= 0, and 0 without cohort_explore, not {c}"
+            )
 
     def scheme_config(self) -> Any:
         """The configuration PING's weighted experts are trained with."""
@@ -536,7 +544,7 @@ def train_models(
     if cfg.cohort_explore:
         from pingnav.planning.exploring import ExploreConfig
 
-        explore = ExploreConfig()
+        explore = ExploreConfig(correction_rate_per_min=cfg.cohort_corrections_per_min)
     ds, _, _ = cached_cohort(
         CohortConfig(
             seed=cfg.cohort_seed,

@@ -17,12 +17,17 @@ the base rules, with its own random stream:
   floor change, the arrival or a re-route notice;
 - **added** (``add_rate_per_min`` on average): a "proceed" word with the distance left
   on the leg, only on a straight stretch (``min_leg_left_m`` or more before the leg's end,
-  at least ``add_gap_s`` after the last word).
+  at least ``add_gap_s`` after the last word);
+- **corrections** (``correction_rate_per_min`` on average, 0 by default): a heading
+  correction the rules would not give, "slight left" or "slight right" (30 deg, the side
+  drawn at random), where a "proceed" could be added (the same straight-stretch bounds);
+  the rules' own veering corrections and re-routing then bring the walker back.
 
 Safety: a turn, the floor change and the arrival are never dropped, only moved within
 ``[-lead_s, +max_delay_s]``; nothing is said that the rules would not say, except the
-added "proceed" on a straight stretch. :attr:`ExploringPolicy.changes` records every
-change (time, kind, word), so a test can check the bounds.
+added "proceed" and the corrections on a straight stretch.
+:attr:`ExploringPolicy.changes` records every change (time, kind, word), so a test can
+check the bounds.
 """
 
 from __future__ import annotations
@@ -36,13 +41,20 @@ from pingnav.building.model import FloorPlan
 from pingnav.building.route import Route
 from pingnav.mdp.actions import Instruction, InstructionType
 from pingnav.mdp.guidance import Observation
-from pingnav.mdp.vocabulary import FORWARD_INDEX, PLANNER_VOCABULARY, nearest_index, realize
+from pingnav.mdp.vocabulary import (
+    FORWARD_INDEX,
+    PLANNER_VOCABULARY,
+    index_of,
+    nearest_index,
+    realize,
+)
 from pingnav.planning.navcog import NavCogConfig, NavCogPolicy
 
 __all__ = ["ExploreConfig", "ExploringPolicy"]
 
 _TIMED = (InstructionType.TURN, InstructionType.SLIGHT_TURN, InstructionType.DIAGONAL_TURN)
 _DROPPABLE = (InstructionType.FORWARD, InstructionType.APPROACHING)
+_CORRECTIONS = (index_of("slight_left"), index_of("slight_right"))
 
 
 @dataclass(frozen=True)
@@ -66,6 +78,9 @@ class ExploreConfig:
     """An added word needs at least this much of the leg left [m]."""
     add_gap_s: float = 5.0
     """An added word comes at least this long after the last word [s]."""
+    correction_rate_per_min: float = 0.0
+    """Added heading corrections ("slight left" or "slight right") per minute on straight
+    stretches (on average; 0: none, the cohort the first exploring models learned from)."""
     base: NavCogConfig = field(default_factory=NavCogConfig)
     """The rules explored around."""
 
@@ -76,8 +91,15 @@ class ExploreConfig:
                 raise ValueError(f"{name} must be in [0, 1], not {v}")
         if self.p_early + self.p_late > 1.0:
             raise ValueError("p_early + p_late must be at most 1")
-        if self.lead_s < 0 or self.max_delay_s < 0 or self.add_rate_per_min < 0:
-            raise ValueError("lead_s, max_delay_s and add_rate_per_min must be >= 0")
+        if (
+            self.lead_s < 0
+            or self.max_delay_s < 0
+            or self.add_rate_per_min < 0
+            or self.correction_rate_per_min < 0
+        ):
+            raise ValueError(
+                "lead_s, max_delay_s, add_rate_per_min and correction_rate_per_min must be >= 0"
+            )
 
 
 @dataclass
@@ -177,6 +199,11 @@ class ExploringPolicy:
                 self.changes.append(
                     {"t_s": t, "kind": "add", "word": FORWARD_INDEX, "rules_t_s": None}
                 )
+        elif self._may_add(obs, dt, c.correction_rate_per_min):
+            k = _CORRECTIONS[int(self.rng.integers(0, 2))]
+            out.append(PLANNER_VOCABULARY[k])
+            self._last_word_s = t
+            self.changes.append({"t_s": t, "kind": "correct", "word": k, "rules_t_s": None})
         return out
 
     def fork(self) -> ExploringPolicy:
@@ -198,14 +225,19 @@ class ExploringPolicy:
             return None
         return float(tr.legs[tr.leg].end_m - tr.s_m)
 
-    def _may_add(self, obs: Observation, dt_s: float) -> bool:
+    def _may_add(self, obs: Observation, dt_s: float, rate_per_min: float | None = None) -> bool:
+        """Whether a word is added now, at ``rate_per_min`` (default ``add_rate_per_min``)
+        where the bounds allow one; no draw is taken at a rate of 0."""
         c = self.config
+        rate = c.add_rate_per_min if rate_per_min is None else rate_per_min
+        if rate <= 0:
+            return False
         if obs.speaking or obs.t_s - self._last_word_s < c.add_gap_s or self._held:
             return False
         left = self._leg_left_m()
         if left is None or left < c.min_leg_left_m:
             return False
-        return bool(self.rng.random() < c.add_rate_per_min / 60.0 * dt_s)
+        return bool(self.rng.random() < rate / 60.0 * dt_s)
 
     def _added(self) -> Instruction | None:
         left = self._leg_left_m()
