@@ -23,9 +23,11 @@ from pingnav.mdp.actions import (
 )
 
 __all__ = [
+    "EXTRA_WORD_NAMES",
     "FORWARD_AMOUNT_M",
     "PLANNER_VOCABULARY",
     "VOCABULARY_NAMES",
+    "check_extra_words",
     "encode_vocabulary",
     "index_of",
     "instruction_of",
@@ -90,6 +92,26 @@ def instruction_of(index: int) -> Instruction:
     if not 0 <= i < len(PLANNER_VOCABULARY):
         raise IndexError(f"action {index} is not in 0..{len(PLANNER_VOCABULARY) - 1}")
     return PLANNER_VOCABULARY[i]
+
+
+EXTRA_WORD_NAMES: frozenset[str] = frozenset(VOCABULARY_NAMES) - {
+    "silence",
+    "forward",
+    "floor_change",
+}
+"""The words a planner may be given to say beyond the rules' (``extra_words`` of
+:class:`~pingnav.planning.mpc.MPCConfig` and :class:`~pingnav.planning.oracle.OracleConfig`):
+every entry but silence, forward (which needs a distance) and the floor change."""
+
+
+def check_extra_words(words: tuple[str, ...]) -> None:
+    """``ValueError`` naming every word of ``words`` not in :data:`EXTRA_WORD_NAMES`."""
+    bad = [w for w in words if w not in EXTRA_WORD_NAMES]
+    if bad:
+        raise ValueError(
+            f"extra_words: unknown or not allowed {', '.join(map(repr, bad))}; allowed: "
+            f"{', '.join(sorted(EXTRA_WORD_NAMES))}"
+        )
 
 
 def index_of(name: str) -> int:

@@ -48,7 +48,7 @@ import numpy as np
 
 from pingnav.dynamics.base import DynamicsModel
 from pingnav.dynamics.rollout import Cursor, FeaturesFn
-from pingnav.mdp.vocabulary import VOCABULARY_NAMES, index_of
+from pingnav.mdp.vocabulary import check_extra_words, index_of
 from pingnav.planning.batch import (
     StepHandle,
     Steps,
@@ -109,9 +109,9 @@ class MPCConfig:
     beats it by this much (reward units: 1 = one step of -1). A model's small errors then
     cannot talk the planner into instructions the walker does not need."""
     extra_words: tuple[str, ...] = ()
-    """Vocabulary words (:data:`~pingnav.mdp.vocabulary.VOCABULARY_NAMES`, not silence,
-    forward or the floor change) that each get one candidate at every decision: the word
-    said at the first free step, then the default's sequence (what overlaps it left out).
+    """Vocabulary words (:data:`~pingnav.mdp.vocabulary.EXTRA_WORD_NAMES`) that each get
+    one candidate at every decision: the word said at the first free step, then the
+    default's sequence (what overlaps it left out).
     Words the rules would not say now, e.g. ``("slight_left", "slight_right")``: heading
     corrections; none by default (re-timings only)."""
 
@@ -120,13 +120,7 @@ class MPCConfig:
             raise ValueError(
                 f"horizon_steps must be >= 1 and n_candidates >= {3 + len(self.extra_words)}"
             )
-        allowed = set(VOCABULARY_NAMES) - {"silence", "forward", "floor_change"}
-        bad = [w for w in self.extra_words if w not in allowed]
-        if bad:
-            raise ValueError(
-                f"extra_words: unknown or not allowed {', '.join(map(repr, bad))}; allowed: "
-                f"{', '.join(sorted(allowed))}"
-            )
+        check_extra_words(self.extra_words)
         if not 0.0 <= self.p_instruction <= 1.0 or not 0.0 < self.gamma <= 1.0:
             raise ValueError("p_instruction must be in [0, 1] and gamma in (0, 1]")
         if self.sampling not in ("perturb", "uniform"):

@@ -42,7 +42,7 @@ from pingnav.mdp.guidance import Observation
 from pingnav.mdp.reward import RouteReward
 from pingnav.mdp.vocabulary import (
     SILENCE_INDEX,
-    VOCABULARY_NAMES,
+    check_extra_words,
     index_of,
     instruction_of,
     nearest_index,
@@ -100,19 +100,13 @@ class OracleConfig:
     warmup_s: float = 0.0
     """The rules alone for this long after the start [s]."""
     extra_words: tuple[str, ...] = ()
-    """Vocabulary words (:data:`~pingnav.mdp.vocabulary.VOCABULARY_NAMES`, not silence,
-    forward or the floor change) also tried at every decision, said now."""
+    """Vocabulary words (:data:`~pingnav.mdp.vocabulary.EXTRA_WORD_NAMES`) also tried at
+    every decision, said now."""
 
     def __post_init__(self) -> None:
         if self.replicates < 1 or self.max_candidates < 0 or self.horizon_s <= 0:
             raise ValueError("replicates >= 1, max_candidates >= 0 and horizon_s > 0")
-        allowed = set(VOCABULARY_NAMES) - {"silence", "forward", "floor_change"}
-        bad = [w for w in self.extra_words if w not in allowed]
-        if bad:
-            raise ValueError(
-                f"extra_words: unknown or not allowed {', '.join(map(repr, bad))}; allowed: "
-                f"{', '.join(sorted(allowed))}"
-            )
+        check_extra_words(self.extra_words)
 
 
 @dataclass
