@@ -65,12 +65,11 @@ class Experts(Scheme):
         """``rollout``: each member's (the experts', then the new-user model's) sum over
         every free-run window seen of its mean squared position error [m^2], scored on each
         batch before the update that learns from it; None: no window yet."""
-        self._batch_loss: np.ndarray | None = None  # the batch being fitted's part
+        self._batch_errs: np.ndarray | None = None  # the batch being fitted's, members x windows
         self.rollout_batches: np.ndarray | None = None
         """``rollout``: batches x members, each member's mean free-run error per window
         [m^2] on each batch (the pairs of :attr:`SchemeConfig.rollout_gate`'s test); None:
         no window yet."""
-        self._batch_mean: np.ndarray | None = None  # the batch being fitted's row
         self.precision: np.ndarray | None = None
         """``bayes``: the posterior precision of the combiner's weights that updates
         change, one matrix per block (``1 x (3K + 1) x (3K + 1)``, shared by the 3
@@ -138,7 +137,7 @@ class Experts(Scheme):
         return {"seconds": time.perf_counter() - t0, "experts": names}
 
     # ------------------------------------------------------------------ model
-    _caches = ("_stack", "_stack_last", "_cached", "_batch_loss", "_batch_mean")
+    _caches = ("_stack", "_stack_last", "_cached", "_batch_errs")
 
     def _frozen(self) -> list[object]:
         return list(self.expert_models)
@@ -259,10 +258,7 @@ class Experts(Scheme):
         )
         if win is None:
             return None
-        members: list[DynamicsModel] = list(self.expert_models)
-        if self.with_new_user:
-            members.append(self._new_user_model())
-        return np.stack([free_run_sq_error(m, *win, warm) for m in members])
+        return np.stack([free_run_sq_error(m, *win, warm) for m in self._member_models()])
 
     def update(self, batch: Batch) -> UpdateReport:
         # the frozen experts' outputs on the batch are computed once, not per iteration
@@ -271,9 +267,7 @@ class Experts(Scheme):
             return super().update(batch)
         if self.config.combiner_rule == "rollout":
             # scored before the update learns from the batch (prequential)
-            errs = self._free_run_losses(batch)
-            self._batch_loss = None if errs is None else errs.sum(axis=1)
-            self._batch_mean = None if errs is None else errs.mean(axis=1)
+            self._batch_errs = self._free_run_losses(batch)
         n = max(len(x) for x, _ in batch)
         cx, _, _ = _chunks([x for x, _ in batch], [y for _, y in batch], n)
         self._cached = self._expert_norm(cx)
@@ -281,8 +275,7 @@ class Experts(Scheme):
             return super().update(batch)
         finally:
             self._cached = None
-            self._batch_loss = None
-            self._batch_mean = None
+            self._batch_errs = None
 
     def _fit(self, tx: torch.Tensor, ty: torch.Tensor, tm: torch.Tensor) -> str:
         if self.config.combiner_rule == "sgd":
@@ -324,12 +317,11 @@ class Experts(Scheme):
     def _fit_rollout(self) -> str:
         """``rollout``: the members' free-run errors on the batch are added to their sums
         and the combiner set from them (:meth:`_rollout_weights`); the bias stays 0."""
-        if self._batch_loss is None or self._batch_mean is None:
+        if self._batch_errs is None:
             return ""
-        loss = (
-            self._batch_loss if self.rollout_loss is None else self.rollout_loss + self._batch_loss
-        )
-        row = self._batch_mean[None]
+        part = self._batch_errs.sum(axis=1)
+        loss = part if self.rollout_loss is None else self.rollout_loss + part
+        row = self._batch_errs.mean(axis=1)[None]
         rows = row if self.rollout_batches is None else np.concatenate([self.rollout_batches, row])
         if not (np.isfinite(loss).all() and np.isfinite(rows).all()):
             return "non-finite free-run error"
@@ -417,9 +409,6 @@ class Experts(Scheme):
         return m
 
     # ------------------------------------------------------------------ step interface
-    def _members(self) -> list[DynamicsModel | None]:
-        return [*self.expert_models, None] if self.with_new_user else list(self.expert_models)
-
     def initial_state(self, batch: int) -> State:
         st: list[np.ndarray] = []
         for e in self.expert_models:
@@ -431,6 +420,14 @@ class Experts(Scheme):
 
     def _new_user_model(self) -> LSTMModel:
         return _view(self, self.new_user, 1, 50)
+
+    def _member_models(self) -> list[DynamicsModel]:
+        """The members as models, in the combiner's order: the experts, then the new-user
+        model."""
+        out: list[DynamicsModel] = list(self.expert_models)
+        if self.with_new_user:
+            out.append(self._new_user_model())
+        return out
 
     def _split(self, state: State) -> list[State]:
         return [tuple(state[2 * i : 2 * i + 2]) for i in range(len(state) // 2)]
@@ -584,9 +581,9 @@ class Experts(Scheme):
         the members cannot be stacked (else all run, as the stacked step runs them, so
         that the step's and :meth:`predict_sequence`'s states agree)."""
         w = self.combiner.weight.detach()
-        if self.stacked_weights() is not None:
-            return np.ones(w.shape[1] // STEP_SIZE, dtype=bool)
         k = w.shape[1] // STEP_SIZE
+        if self.stacked_weights() is not None:
+            return np.ones(k, dtype=bool)
         return (w.view(STEP_SIZE, k, STEP_SIZE).abs().sum(dim=(0, 2)) > 0).numpy()
 
     def _step_members(self, x: np.ndarray, state: State) -> tuple[np.ndarray, State]:
@@ -596,10 +593,7 @@ class Experts(Scheme):
         parts, new = self._split(state), []
         outs = []
         live = self._live()
-        members: list[DynamicsModel] = list(self.expert_models)
-        if self.with_new_user:
-            members.append(self._new_user_model())
-        for i, (e, st) in enumerate(zip(members, parts, strict=False)):
+        for i, (e, st) in enumerate(zip(self._member_models(), parts, strict=False)):
             if not live[i]:
                 outs.append(np.zeros((len(x), STEP_SIZE), np.float32))
                 new += list(st)
@@ -620,10 +614,7 @@ class Experts(Scheme):
         parts, new, outs = self._split(st), [], []
         x = np.asarray(inputs, dtype=np.float32)
         live = self._live()
-        members: list[DynamicsModel] = list(self.expert_models)
-        if self.with_new_user:
-            members.append(self._new_user_model())
-        for i, (e, s) in enumerate(zip(members, parts, strict=False)):
+        for i, (e, s) in enumerate(zip(self._member_models(), parts, strict=False)):
             if not live[i]:  # not read by the combiner: not run (as in _step_members)
                 outs.append(np.zeros((*x.shape[:2], STEP_SIZE), np.float32))
                 new += list(s)
