@@ -108,8 +108,13 @@ class DemoConfig:
 
         if self.route not in ROUTES:
             raise DemoError(f"unknown route {self.route!r}; known: {', '.join(ROUTES)}")
-        if self.ping_agnostic not in ("member", "planner"):
-            raise DemoError(f"ping_agnostic must be member or planner, not {self.ping_agnostic!r}")
+        from pingnav.experiments.navigation import PING_AGNOSTIC
+
+        if self.ping_agnostic not in PING_AGNOSTIC:
+            raise DemoError(
+                f"ping_agnostic must be one of {', '.join(PING_AGNOSTIC)}, not "
+                f"{self.ping_agnostic!r}"
+            )
         if not 0.0 <= self.ping_gate < 1.0:
             raise DemoError(f"ping_gate must be in [0, 1), not {self.ping_gate}")
 
@@ -187,7 +192,7 @@ def pretrained_experts(
         "experts": experts,
         "expert_names": names,
         "units": units_t,
-        "scheme": replace(SchemeConfig(), rollout_gate=cfg.ping_gate),
+        "scheme": NavigationConfig(ping_gate=cfg.ping_gate).adapt_config(),
     }
     return models, reused
 
