@@ -434,10 +434,12 @@ class Experts(Scheme):
 
     def step(self, inputs: np.ndarray, state: State) -> tuple[np.ndarray, State]:
         x = self.check_inputs(inputs)
-        st = self.stacked_weights() if self.stacked else None
+        if not self.stacked:
+            return self._step_members(x, state)
+        st = self.stacked_weights()
         if st is not None:
             return self._step_stacked(st, x, state)
-        return self._step_members(x, state)
+        return self._step_members(x, state, stackable=False)  # known: no second look
 
     # The stacked step. When every member (the experts, then the new-user model) is a
     # 1-layer LSTM of one hidden size H with a linear head, the n members' step is one
@@ -575,24 +577,30 @@ class Experts(Scheme):
         self._stack_last = (out, h_new, c_new)
         return y.numpy().T.astype(np.float64) * self.out_std + self.out_mean, out
 
-    def _live(self) -> np.ndarray:
+    def _live(self, stackable: bool | None = None) -> np.ndarray:
         """``(members,)``: which members the combiner reads (a block of weights not all
         0); the others' steps change nothing the scheme outputs and are skipped, when
         the members cannot be stacked (else all run, as the stacked step runs them, so
-        that the step's and :meth:`predict_sequence`'s states agree)."""
+        that the step's and :meth:`predict_sequence`'s states agree). ``stackable``:
+        whether they can, when the caller knows (None: :meth:`stacked_weights` says)."""
         w = self.combiner.weight.detach()
         k = w.shape[1] // STEP_SIZE
-        if self.stacked_weights() is not None:
+        if stackable is None:
+            stackable = self.stacked_weights() is not None
+        if stackable:
             return np.ones(k, dtype=bool)
         return (w.view(STEP_SIZE, k, STEP_SIZE).abs().sum(dim=(0, 2)) > 0).numpy()
 
-    def _step_members(self, x: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+    def _step_members(
+        self, x: np.ndarray, state: State, *, stackable: bool | None = None
+    ) -> tuple[np.ndarray, State]:
         """One step of each member after the other, then the combiner (the reference).
         A member the combiner does not read (:meth:`_live`: members that cannot be
-        stacked) is not stepped: its output is 0 and its state stays as it was."""
+        stacked) is not stepped: its output is 0 and its state stays as it was.
+        ``stackable``: as :meth:`_live`'s (the stacked step passes False, having looked)."""
         parts, new = self._split(state), []
         outs = []
-        live = self._live()
+        live = self._live(stackable)
         for i, (e, st) in enumerate(zip(self._member_models(), parts, strict=False)):
             if not live[i]:
                 outs.append(np.zeros((len(x), STEP_SIZE), np.float32))
