@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from pingnav.building.route import Route, wrap_angle
 from pingnav.experiments.attribution import attribute, count_contexts
@@ -34,6 +33,7 @@ from pingnav.experiments.navigation import (
     trial_route,
     walk_routes,
 )
+from pingnav.experiments.stats import t_half_width95
 
 
 def exit_heading(route: Route, floor: int) -> float | None:
@@ -90,7 +90,7 @@ def main() -> None:
         ],
         dtype=float,
     )
-    half = float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d)))
+    half = t_half_width95(d)
     out["exit_oracle_minus_navcog"] = {
         "mean": float(d.mean()),
         "ci95": [float(d.mean()) - half, float(d.mean()) + half],

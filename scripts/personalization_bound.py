@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from pingnav.building.default import default_building
 from pingnav.data.schema import Dataset, UserInfo, resample
@@ -39,6 +38,7 @@ from pingnav.experiments.navigation import (
     train_models,
     trial_profile,
 )
+from pingnav.experiments.stats import t_half_width95
 from pingnav.fsio import write_json_atomic
 from pingnav.personalization.base import SchemeConfig
 from pingnav.personalization.training import train_expert
@@ -98,7 +98,7 @@ def paired(rows: list[dict[str, Any]], key: str) -> dict[str, Any]:
             if r["own"][key] is not None and r["base"][key] is not None
         ]
     )
-    h = float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d)))
+    h = t_half_width95(d)
     return {
         "mean": float(d.mean()),
         "ci95": [float(d.mean() - h), float(d.mean() + h)],

@@ -614,13 +614,13 @@ def _clean(v: tuple[float, float]) -> tuple[float | None, float | None]:
 def _wilcoxon(fn: Any, minutes: float, d: np.ndarray) -> dict[str, Any]:
     """The paired test of differences ``d``: mean, its 95% t-interval ``ci95_m`` and the
     Wilcoxon signed-rank p."""
-    from scipy.stats import t as student
+    from pingnav.experiments.stats import t_half_width95
 
     row: dict[str, Any] = {"minutes": minutes, "n": len(d)}
     row["mean_diff_m"] = float(d.mean()) if len(d) else None
     row["ci95_m"] = None
     if len(d) >= 2:
-        half = float(student.ppf(0.975, len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d)))
+        half = t_half_width95(d)
         row["ci95_m"] = [float(d.mean()) - half, float(d.mean()) + half]
     if len(d) < 2 or not np.any(d != 0):
         row["p"] = None

@@ -712,6 +712,8 @@ METRICS = ("reward", "on_path_fraction", "large_deviations", "n_instructions", "
 def _metrics(results: Sequence[dict[str, Any]], cfg: NavigationConfig) -> dict[str, Any]:
     from scipy import stats
 
+    from pingnav.experiments.stats import t_half_width95
+
     by: dict[str, list[dict[str, Any]]] = {p: [] for p in cfg.policies}
     for r in results:
         by[r["policy"]].append(r)
@@ -749,7 +751,7 @@ def _metrics(results: Sequence[dict[str, Any]], cfg: NavigationConfig) -> dict[s
             )
             row: dict[str, Any] = {"mean": float(d.mean()), "n": len(d)}
             if len(d) > 1 and d.std(ddof=1) > 0:
-                half = stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d))
+                half = t_half_width95(d)
                 row["ci95"] = [float(d.mean() - half), float(d.mean() + half)]
                 try:
                     row["p"] = float(stats.wilcoxon(d).pvalue) if np.any(d != 0) else None
