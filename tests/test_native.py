@@ -110,3 +110,17 @@ def test_not_a_pingnav_map(tmp_path: Path) -> None:
 def test_missing_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(MapError, match="no such file or folder"):
         load_map(tmp_path / "absent.geojson")
+
+
+def test_a_polygon_without_coordinates_is_one_clear_error(tmp_path: Path) -> None:
+    """Found by the map fuzz test: a (Multi)Polygon whose "coordinates" key is missing."""
+    obj = _base()
+    i, feat = next(
+        (i, f)
+        for i, f in enumerate(obj["features"])
+        if f["geometry"]["type"] in ("Polygon", "MultiPolygon")
+    )
+    feat["geometry"]["oordinates"] = feat["geometry"].pop("coordinates")
+    with pytest.raises(MapError) as e:
+        load_native(_write(tmp_path, obj))
+    assert f"feature {i}" in str(e.value) and "needs a list of coordinates" in str(e.value)

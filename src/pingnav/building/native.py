@@ -342,6 +342,8 @@ class _Reader:
 
     def polygonal(self) -> Polygon | MultiPolygon:
         g = self._geometry(("Polygon", "MultiPolygon"))
+        if not isinstance(g.get("coordinates"), list):
+            raise self.error(f"a {g.get('type')} needs a list of coordinates")
         try:
             geom = shape(g)
         except (ValueError, TypeError, AttributeError, IndexError) as e:
