@@ -134,3 +134,57 @@ def test_the_oracle_can_be_widened_with_words_the_rules_would_not_say() -> None:
     assert not any("slight_turn" in c for d in base.decisions for c, _ in d["candidates"])
     with pytest.raises(ValueError, match="extra_words: unknown or not allowed 'forward'"):
         OracleConfig(extra_words=("forward",))
+
+
+def test_the_belief_bound_starts_its_copies_at_the_localizers_particles() -> None:
+    from dataclasses import replace
+
+    belief = replace(CFG, oracle=OracleConfig(start="belief"))
+    walk, planner = new_walk(0, "mpc_oracle", belief, {}, "route1")
+    assert isinstance(planner, OraclePlanner)
+    for _ in range(300):
+        walk.step()
+    starts: list[tuple[int, float, float]] = []
+    relocate = planner._relocate
+
+    def spy(twin: object, seed: np.random.SeedSequence) -> None:
+        relocate(twin, seed)  # type: ignore[arg-type]
+        p = twin.walker.pose  # type: ignore[attr-defined]
+        starts.append((int(seed.spawn_key[-1]), p.x, p.y))
+
+    planner._relocate = spy  # type: ignore[method-assign]
+    obs = walk.begin()
+    assert obs is not None
+    ps = walk.localizer.particles
+    true = walk.walker.pose
+    planner._t_next = 0.0  # a decision now
+    n0, misses0 = planner.rollouts, planner.belief_misses
+    planner.act(obs)
+    assert len(starts) == planner.rollouts - n0 >= 2 * planner.config.replicates
+    assert planner.belief_misses == misses0
+    on_particle = [np.min(np.hypot(ps.x_m - x, ps.y_m - y)) < 1e-9 for _, x, y in starts]
+    assert all(on_particle)
+    assert all(math.hypot(x - true.x, y - true.y) > 1e-6 for _, x, y in starts)
+    # one draw per replicate, the same for every candidate (common random numbers)
+    by_rep: dict[int, set[tuple[float, float]]] = {}
+    for r, x, y in starts:
+        by_rep.setdefault(r, set()).add((x, y))
+    assert len(by_rep) == planner.config.replicates
+    assert all(len(v) == 1 for v in by_rep.values())
+    with pytest.raises(ValueError, match="start 'truth'"):
+        OracleConfig(start="truth")
+
+
+def test_a_translated_walker_keeps_its_state_and_refuses_walls() -> None:
+    walk, _ = new_walk(0, "navcog", CFG, {}, "route1")
+    for _ in range(100):
+        walk.step()
+    w = walk.walker
+    p = w.pose
+    assert w.translate(0.2, -0.1)
+    q = w.pose
+    assert (q.x, q.y, q.heading_rad, q.floor) == pytest.approx(
+        (p.x + 0.2, p.y - 0.1, p.heading_rad, p.floor)
+    )
+    assert not w.translate(1e4, 0.0)  # off the plan: refused, nothing moved
+    assert w.pose == q

@@ -49,7 +49,10 @@ from pingnav.mdp.vocabulary import (
 )
 from pingnav.planning.navcog import NavCogConfig, NavCogPolicy
 
-__all__ = ["TIMING_GRID", "OracleConfig", "OraclePlanner", "timing_configs"]
+__all__ = ["ORACLE_STARTS", "TIMING_GRID", "OracleConfig", "OraclePlanner", "timing_configs"]
+
+ORACLE_STARTS = ("true", "belief")
+"""Where the oracle's copies start (:attr:`OracleConfig.start`)."""
 
 TIMING_GRID: dict[str, tuple[float, ...]] = {
     "turn_lead_s": (1.0, 2.0, 3.0, 4.0),
@@ -102,10 +105,18 @@ class OracleConfig:
     extra_words: tuple[str, ...] = ()
     """Vocabulary words (:data:`~pingnav.mdp.vocabulary.EXTRA_WORD_NAMES`) also tried at
     every decision, said now."""
+    start: str = "true"
+    """Where the copies start: ``"true"``, the walker where it is (the bound of a planner
+    that knows the walker and where it is); ``"belief"``, the walker moved to a position
+    drawn from the localizer's particles, one draw per replicate (the bound of a planner
+    that knows the walker but, like every real planner, only what the localizer knows
+    of where it is). See the module docstring."""
 
     def __post_init__(self) -> None:
         if self.replicates < 1 or self.max_candidates < 0 or self.horizon_s <= 0:
             raise ValueError("replicates >= 1, max_candidates >= 0 and horizon_s > 0")
+        if self.start not in ORACLE_STARTS:
+            raise ValueError(f"start {self.start!r} is not one of {', '.join(ORACLE_STARTS)}")
         check_extra_words(self.extra_words)
 
 
@@ -185,6 +196,8 @@ class OraclePlanner:
         self._t_reward = 0.0
         self.decisions: list[dict[str, Any]] = []
         self.rollouts = 0
+        self.belief_misses = 0
+        self._belief: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ policy
     @property
@@ -208,6 +221,8 @@ class OraclePlanner:
         self._t_reward = 0.0
         self.decisions = []
         self.rollouts = 0
+        self.belief_misses = 0
+        self._belief = None
 
     def act(self, obs: Observation) -> list[Instruction]:
         """Instructions to start now (every simulation tick)."""
@@ -217,7 +232,7 @@ class OraclePlanner:
         if t + 1e-9 >= self._t_reward:  # the true pose's next waypoint, every 0.5 s
             self._t_reward = t + 0.5 - 1e-6
             assert self._reward is not None
-            p = self._walk.pose
+            p = obs.estimate if c.start == "belief" else self._walk.pose
             _, self._k = self._reward.step(p.x, p.y, p.heading_rad, p.floor, self._k)
         if obs.speaking or t < c.warmup_s or t + 1e-9 < self._t_next:
             return list(self._guide.act(obs, None if obs.speaking else "default", c)[0])
@@ -230,6 +245,18 @@ class OraclePlanner:
         c = self.config
         t0 = time.perf_counter()
         seeds = self._seed.spawn(c.replicates)
+        if c.start == "belief":
+            self._belief = self._hypotheses(obs)
+            if self._belief is None:  # the localizer's floor is not the walker's
+                self.decisions.append(
+                    {
+                        "t_s": round(obs.t_s, 2),
+                        "choice": "default",
+                        "belief": "other floor",
+                        "total": 0.0,
+                    }
+                )
+                return "default"
         base, said = self._score("default", obs, seeds, collect=True)
         now = any(t <= obs.t_s + 1e-9 for t, _ in said)
         cands: list[str | Instruction] = ["hold"] if c.hold and now else []
@@ -296,6 +323,8 @@ class OraclePlanner:
             twin = walk.copy(seed)
         finally:
             walk.policy = policy
+        if c.start == "belief":
+            self._relocate(twin, seed)
         guide = self._guide.fork()
         assert self._reward is not None
         rr, k = self._reward, self._k
@@ -317,6 +346,42 @@ class OraclePlanner:
                 r, k = rr.step(p.x, p.y, p.heading_rad, p.floor, k)
                 ret += 0.0 if twin.at_goal(p) else r
         return ret, said
+
+    # ------------------------------------------------------------------ belief start
+    def _hypotheses(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The localizer's particles on its estimate's floor (x, y and normalized
+        weights), or None when that floor is not the walker's (no copy can start there)."""
+        if obs.estimate.floor != self._walk.pose.floor:
+            return None
+        ps = self._walk.localizer.particles
+        on = ps.floor == obs.estimate.floor
+        w = ps.weight[on]
+        tot = float(w.sum())
+        w = w / tot if tot > 0 else np.full(int(on.sum()), 1.0 / max(int(on.sum()), 1))
+        return ps.x_m[on], ps.y_m[on], w
+
+    def _relocate(self, twin: Any, seed: np.random.SeedSequence) -> None:
+        """Move ``twin``'s walker to a particle drawn by weight from its replicate's own
+        stream (the same draw for every candidate: common random numbers), redrawing up to
+        ``_BELIEF_TRIES`` times where the walker cannot stand; ``belief_misses`` counts
+        the copies that stayed at the true position."""
+        assert self._belief is not None
+        xs, ys, w = self._belief
+        rng = np.random.default_rng(
+            np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, _BELIEF_KEY))
+        )
+        p = twin.walker.pose
+        for i in rng.choice(len(w), size=_BELIEF_TRIES, p=w):
+            if twin.walker.translate(float(xs[i]) - p.x, float(ys[i]) - p.y):
+                twin.pose = twin.walker.pose
+                return
+        self.belief_misses += 1
+
+
+_BELIEF_KEY = 3
+"""Spawn key of a replicate's particle draw (the copy's own streams are its keys 0-2)."""
+_BELIEF_TRIES = 10
+"""Particles drawn for a copy before it stays where the walker is."""
 
 
 def _label(choice: str | Instruction) -> str:

@@ -130,6 +130,25 @@ class Walker:
         """The true pose now."""
         return self._pose
 
+    def translate(self, dx_m: float, dy_m: float) -> bool:
+        """Move the walker by (``dx_m``, ``dy_m``) [m] on its floor, every part of its
+        state that is a place with it (the body, the cane's last contact), its heading,
+        intentions and timers as they are: the same walker, somewhere else. Used by the
+        belief-space bound (:mod:`pingnav.planning.oracle`) to walk copies of a walk from
+        the localizer's hypotheses. Refused (False, nothing changed) while the walker is
+        on its way to, or in, a lift, and where the new place is not free for its body."""
+        b = self._body
+        if b.mode is _TO_LIFT or b.mode is _RIDE:
+            return False
+        x, y = b.x + dx_m, b.y + dy_m
+        if b.grid.at(x, y) < self.config.body_radius_m:
+            return False
+        b.x, b.y = x, y
+        self._cane.contact_x += dx_m
+        self._cane.contact_y += dy_m
+        self._pose = Pose(b.x, b.y, _wrap(b.h), b.floor)
+        return True
+
     @property
     def t_s(self) -> float:
         """Simulation time [s]."""
