@@ -51,6 +51,40 @@ def test_drop_and_replace() -> None:
     assert none.filter(10.0, [TURN]) == [TURN]
 
 
+def test_an_inserted_word_is_said_at_its_time_beside_the_rules_words() -> None:
+    from pingnav.mdp.vocabulary import index_of
+
+    j = index_of("slight_left")
+    ins = _Edited(Edit("insert", j, 14.0), PLANNER_VOCABULARY[j])
+    assert ins.filter(13.9, [TURN]) == [TURN]
+    assert ins.filter(14.0, [TURN]) == [TURN, PLANNER_VOCABULARY[j]]
+    assert ins.filter(14.1, []) == []
+    assert Edit("insert", j, 14.0).label() == "insert slight_turn"
+
+
+def test_inserts_follow_each_edited_word_on_the_tick_grid() -> None:
+    from pingnav.experiments.counterfactual import _choose_edits
+    from pingnav.mdp.vocabulary import index_of
+
+    cfg = CounterfactualConfig(
+        events_per_walk=2, insert_words=("slight_left", "slight_right"), insert_after_s=4.04
+    )
+    words = [(40.0, TURN), (70.3, TURN)]
+    edits = _choose_edits(cfg, words, np.random.default_rng(0))
+    ins = [e for e, _ in edits if e.kind == "insert"]
+    assert [(e.word, e.t0_s) for e in ins] == [
+        (index_of("slight_left"), 44.0),
+        (index_of("slight_right"), 44.0),
+        (index_of("slight_left"), 74.3),
+        (index_of("slight_right"), 74.3),
+    ]
+    assert len(edits) == 2 * (6 + 1 + 1 + 2)
+    with pytest.raises(CounterfactualError, match="insert_words: unknown or not allowed"):
+        CounterfactualConfig(insert_words=("forward",))
+    with pytest.raises(CounterfactualError, match="insert_after_s"):
+        CounterfactualConfig(insert_after_s=0.0)
+
+
 def test_rank_correlation_known_answers() -> None:
     t = np.arange(10.0)
     assert rank_correlation(t, t)["spearman"] == pytest.approx(1.0)
@@ -77,12 +111,15 @@ def test_blind_model_near_0_true_simulator_high(tmp_path: Path) -> None:
     cfg = CounterfactualConfig(
         walkers=1,
         events_per_walk=2,
+        insert_words=("slight_left",),
         models=("constant_velocity", "oracle"),
         navigation=NavigationConfig(cohort_users=2),
         workers=1,
     )
     m = run(cfg, tmp_path, runner=LocalRunner(1))
-    assert m["n_pairs"] == 16 and m["true_change_nonzero"] > 0
+    assert m["n_pairs"] == 18 and m["true_change_nonzero"] > 0
+    assert set(m["by_kind"]) == {"shift", "drop", "replace", "insert"}
+    assert m["by_kind"]["insert"]["constant_velocity"]["n"] == 2
     assert all(p["predicted_change"]["constant_velocity"] == 0.0 for p in m["pairs"])
     assert m["models"]["constant_velocity"]["spearman"] == 0.0
     assert m["models"]["oracle"]["spearman"] > 0.4

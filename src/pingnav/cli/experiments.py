@@ -489,6 +489,13 @@ def benchmark_prediction(
     show_default=True,
     help="Cohort users the models learn from.",
 )
+@click.option(
+    "--insert-words",
+    default="",
+    show_default=True,
+    help="Comma-separated words the rules would not say (slight_left, slight_right, ...), "
+    "each also inserted 4 s after every edited word.",
+)
 @cohort_explore_option
 @instruction_memory_option
 @rollout_weight_options
@@ -505,6 +512,7 @@ def benchmark_counterfactual(
     models: str,
     updates: int,
     users: int,
+    insert_words: str,
     cohort_explore: bool,
     instruction_memory: bool,
     rollout_weight: float,
@@ -516,10 +524,12 @@ def benchmark_counterfactual(
 ) -> None:
     """The counterfactual prediction check: does a model know what another instruction
     does? Words of held-out NavCog walks are said up to 3 s earlier or later, dropped or
-    replaced; the true change of return (copies of the walk with the same noise) against
-    each model's predicted change, as Spearman's rank correlation with a 95% interval.
+    replaced (with --insert-words, other words also inserted); the true change of return
+    (copies of the walk with the same noise) against each model's predicted change, as
+    Spearman's rank correlation with a 95% interval.
     The walker's own simulator under fresh noise (oracle) is the bound. metrics.json
-    holds models[name] (spearman, ci95, n) and pairs (every edit). See docs/planning.md.
+    holds models[name] (spearman, ci95, n), by_kind[kind][name] (the same per kind of
+    edit) and pairs (every edit). See docs/planning.md.
     """
     from pingnav.experiments import counterfactual
     from pingnav.experiments.counterfactual import CounterfactualConfig
@@ -540,6 +550,7 @@ def benchmark_counterfactual(
     )
     cfg = CounterfactualConfig(
         walkers=walkers, seed=seed, events_per_walk=events, models=names,
+        insert_words=tuple(w.strip() for w in insert_words.split(",") if w.strip()),
         navigation=nav, workers=workers,
     )  # fmt: skip
     with (

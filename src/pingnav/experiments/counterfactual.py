@@ -11,7 +11,10 @@ time, does to a walker. This check asks that question directly (the planning iss
 2. For ``events_per_walk`` of those words (spread over the walk, each on an MPC leg:
    after the first 30 s, not within 5 m of a floor change), edits: the word said
    ``shift_s`` earlier or later (``-3 .. +3`` s), dropped, or replaced by another word of
-   the planner's vocabulary (drawn from the check's own stream).
+   the planner's vocabulary (drawn from the check's own stream); and, for each word of
+   ``insert_words`` (none by default; for example ``slight_left`` and ``slight_right``,
+   heading corrections the rules would not give), that word inserted ``insert_after_s``
+   after the edited word, the rules' own words unchanged.
 3. **True change**: the walk is copied at the edit's start ``t0`` (walker, sensors,
    localizer, rules and speech as they are, *the same noise streams*, so the unedited
    copy is the recorded walk) and walked ``horizon_s`` on, once as recorded and once
@@ -24,7 +27,8 @@ time, does to a walker. This check asks that question directly (the planning iss
 5. Per model, the Spearman rank correlation of the predicted against the true changes
    over all edits (a model whose prediction does not change with the words ranks
    nothing: its correlation is 0 by definition here), with a 95% interval (Fisher's z,
-   standard error ``1.06 / sqrt(n - 3)``).
+   standard error ``1.06 / sqrt(n - 3)``), over all edits and per kind of edit
+   (``by_kind``: shift, drop, replace, insert).
 
 Models: ``constant_velocity`` (ignores instructions: the floor), ``agnostic`` (the
 person-agnostic LSTM the ``mpc_agnostic`` policy plans with), ``experts`` (the PING
@@ -50,6 +54,8 @@ from pingnav.mdp.vocabulary import (
     FLOOR_CHANGE_INDEX,
     PLANNER_VOCABULARY,
     SILENCE_INDEX,
+    check_extra_words,
+    index_of,
     nearest_index,
 )
 
@@ -86,6 +92,11 @@ class CounterfactualConfig:
     """Also drop each word."""
     replace_word: bool = True
     """Also replace each word by another of the planner's vocabulary."""
+    insert_words: tuple[str, ...] = ()
+    """Words (:data:`~pingnav.mdp.vocabulary.EXTRA_WORD_NAMES`) also inserted after each
+    edited word, one edit per word."""
+    insert_after_s: float = 4.0
+    """How long after the edited word an inserted word is said [s]."""
     horizon_s: float = 20.0
     """How far both copies walk, and the models predict, from the edit's start [s]."""
     models: tuple[str, ...] = MODELS
@@ -112,6 +123,12 @@ class CounterfactualConfig:
             raise CounterfactualError("horizon_s must be at least 1 s")
         if self.oracle_replicates < 1:
             raise CounterfactualError("oracle_replicates must be at least 1")
+        if not self.insert_after_s > 0.0:
+            raise CounterfactualError("insert_after_s must be above 0 s")
+        try:
+            check_extra_words(self.insert_words)
+        except ValueError as exc:
+            raise CounterfactualError(str(exc).replace("extra_words", "insert_words")) from None
 
     def walk_config(self) -> NavigationConfig:
         """The navigation config the walkers are drawn with."""
@@ -122,7 +139,8 @@ class CounterfactualConfig:
 class Edit:
     """One change to a recorded walk's words: ``kind`` ``shift`` (by ``shift_s``),
     ``drop`` or ``replace`` (by vocabulary entry ``replacement``) of the word ``word``
-    (vocabulary index) that the rules asked for at ``t_word_s``."""
+    (vocabulary index) that the rules asked for at ``t_word_s``; or ``insert``: the word
+    ``word``, which the rules did not ask for, said at ``t_word_s``."""
 
     kind: str
     word: int
@@ -138,6 +156,8 @@ class Edit:
     def label(self) -> str:
         if self.kind == "shift":
             return f"shift {self.shift_s:+.0f} s"
+        if self.kind == "insert":
+            return f"insert {PLANNER_VOCABULARY[self.word].type.value}"
         return self.kind
 
 
@@ -161,6 +181,10 @@ class _Edited:
         res = []
         if e.kind == "shift" and e.shift_s < 0 and abs(t_s - e.t0_s) < 1e-6:
             res.append(self.instruction)  # said early: now
+        if e.kind == "insert":
+            if abs(t_s - e.t0_s) < 1e-6:
+                return [*out, PLANNER_VOCABULARY[e.word]]
+            return out
         for ins in out:
             if (
                 not self.suppressed
@@ -266,7 +290,19 @@ def _choose_edits(
         if cfg.replace_word:
             others = [i for i in range(1, len(PLANNER_VOCABULARY)) if i != k]
             edits.append((Edit("replace", k, t, replacement=int(rng.choice(others))), w))
+        t_in = _on_tick(t + cfg.insert_after_s)
+        for name in cfg.insert_words:
+            j = index_of(name)
+            edits.append((Edit("insert", j, t_in), PLANNER_VOCABULARY[j]))
     return edits
+
+
+def _on_tick(t_s: float) -> float:
+    """``t_s`` on the walks' tick grid (the times a walk observes)."""
+    from pingnav.engine.walk import WalkConfig
+
+    dt = WalkConfig().dt_s
+    return round(round(t_s / dt) * dt, 6)
 
 
 def _check_walker(task: _Task) -> list[dict[str, Any]]:
@@ -324,6 +360,7 @@ def _check_walker(task: _Task) -> list[dict[str, Any]]:
                 "walker": i,
                 "route": trial_route(nav, i),
                 "edit": e.label(),
+                "kind": e.kind,
                 "word": e.word,
                 "t0_s": t0,
                 "true_change": ret1 - ret0,
@@ -486,7 +523,8 @@ def run(
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Run the check (module docstring); writes ``metrics.json`` (``models[name]``:
-    ``spearman``, ``ci95``, ``n``; ``pairs``: every edit's true and predicted changes),
+    ``spearman``, ``ci95``, ``n``; ``by_kind[kind][name]``: the same over the edits of one
+    kind; ``pairs``: every edit's true and predicted changes),
     ``config.json``, ``counterfactual.png`` and ``report.md`` into ``out_dir``."""
     from pingnav.experiments.navigation import train_models
     from pingnav.fsio import plain, write_json_atomic, write_text_atomic
@@ -508,7 +546,9 @@ def run(
     tasks = [_Task(i, config, models) for i in range(config.walkers)]
     pairs = [r for rs in runner.map(_check_walker, tasks) for r in rs]
     true = np.array([p["true_change"] for p in pairs], dtype=float)
+    kinds = np.array([p["kind"] for p in pairs])
     per: dict[str, Any] = {}
+    by_kind: dict[str, dict[str, Any]] = {k: {} for k in dict.fromkeys(kinds.tolist())}
     for m in config.models:
         pred = np.array(
             [
@@ -517,8 +557,11 @@ def run(
             ]
         )
         per[m] = rank_correlation(pred, true)
+        for k in by_kind:
+            by_kind[k][m] = rank_correlation(pred[kinds == k], true[kinds == k])
     metrics = {
         "models": per,
+        "by_kind": by_kind,
         "n_pairs": len(pairs),
         "n_walkers": config.walkers,
         "true_change_abs_mean": float(np.abs(true).mean()) if len(true) else None,
@@ -571,6 +614,16 @@ def _report(m: dict[str, Any], cfg: CounterfactualConfig) -> str:
         f"{fmt(m['true_change_abs_mean'])}), horizon {cfg.horizon_s:.0f} s.",
         "",
         *markdown_table(["model", "Spearman", "95% interval", "edits"], rows),
+        "",
+        "By kind of edit (Spearman, edits):",
+        "",
+        *markdown_table(
+            ["kind", *m["models"]],
+            [
+                [k, *(f"{fmt(r['spearman'])} ({r['n']})" for r in per.values())]
+                for k, per in m["by_kind"].items()
+            ],
+        ),
         "",
     ]
     return "\n".join(lines)
