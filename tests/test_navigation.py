@@ -162,3 +162,20 @@ def test_ping_can_take_the_planner_model_as_its_agnostic_member_and_a_gate() -> 
             NavigationConfig(**bad)  # type: ignore[arg-type]
     r = CliRunner().invoke(cli, ["experiment", "navigation", "--out", "x", "--ping-gate", "1"])
     assert r.exit_code == 2 and "--ping-gate" in r.output
+
+
+def test_bad_oracle_options_are_one_line_and_write_nothing(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from pingnav.cli import cli
+
+    out = tmp_path / "nav"
+    r = CliRunner().invoke(
+        cli, ["experiment", "navigation", "--out", str(out), "--oracle-words", "forward"]
+    )
+    assert r.exit_code == 2 and "--oracle-words" in r.output and "'forward'" in r.output
+    assert "Traceback" not in r.output and not out.exists()
+    r = CliRunner().invoke(
+        cli, ["experiment", "navigation", "--out", str(out), "--oracle-start", "truth"]
+    )
+    assert r.exit_code == 2 and "--oracle-start" in r.output

@@ -713,6 +713,21 @@ def experiment_adaptation(
     help="Decide silence without rollouts where no candidate speaks at the first step "
     "(--no-skip: roll every decision out, the reference).",
 )
+@click.option(
+    "--oracle-start",
+    type=click.Choice(["true", "belief"]),
+    default="true",
+    show_default=True,
+    help="Where mpc_oracle's copies of the walk start: the walker's true position, or a "
+    "position drawn from the localizer's particles (the bound with the localizer's "
+    "knowledge only).",
+)
+@click.option(
+    "--oracle-words",
+    default="",
+    help="Comma-separated words the rules would not say (slight_left, slight_right, ...) "
+    "that mpc_oracle also tries at every decision.",
+)
 @cohort_explore_option
 @instruction_memory_option
 @rollout_weight_options
@@ -738,6 +753,8 @@ def experiment_navigation(
     member_tolerance: float,
     population: str,
     skip_silent: bool,
+    oracle_start: str,
+    oracle_words: str,
     cohort_explore: bool,
     instruction_memory: bool,
     rollout_weight: float,
@@ -765,6 +782,7 @@ def experiment_navigation(
     from pingnav.experiments.navigation import NavigationConfig, run_navigation
     from pingnav.experiments.runner import make_runner
     from pingnav.planning.mpc import MPCConfig
+    from pingnav.planning.oracle import OracleConfig
 
     try:
         mpc = MPCConfig(
@@ -775,6 +793,13 @@ def experiment_navigation(
         )
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--horizon/--candidates") from None
+    try:
+        oracle = OracleConfig(
+            start=oracle_start,
+            extra_words=tuple(w.strip() for w in oracle_words.split(",") if w.strip()),
+        )
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--oracle-words") from None
     cfg = NavigationConfig(
         trials=trials,
         seed=seed,
@@ -787,6 +812,7 @@ def experiment_navigation(
         ping_agnostic=ping_agnostic,
         ping_gate=ping_gate,
         mpc=mpc,
+        oracle=oracle,
         wide=population == "wide",
         batch=batch,
         map=map_spec,
