@@ -188,3 +188,55 @@ def test_a_translated_walker_keeps_its_state_and_refuses_walls() -> None:
     )
     assert not w.translate(1e4, 0.0)  # off the plan: refused, nothing moved
     assert w.pose == q
+
+
+def test_a_walker_can_take_another_persons_profile_where_it_stands() -> None:
+    from pingnav.walkers.profile import central_profile, sample_profile
+
+    c = central_profile()
+    assert c == central_profile()  # no random state: the population's centre
+    slow = sample_profile(np.random.default_rng(3), wide=True)
+    walk, _ = new_walk(0, "navcog", CFG, {}, "route1", profile=slow)
+    for _ in range(100):
+        walk.step()
+    w = walk.walker
+    p = w.pose
+    w.assume_profile(c)
+    assert w.profile is c and w.pose == p
+    b = w._body
+    assert (b.vpref, b.cadence) == (c.preferred_speed_mps, c.cadence_steps_per_s)
+    assert all(part.profile is c for part in (w._turns, w._cane, w._lift, w._recovery))
+
+
+def test_the_oracle_with_a_typical_person_walks_its_copies_as_the_centre(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from dataclasses import replace
+
+    from pingnav.engine.walk import GuidedWalk
+    from pingnav.walkers.profile import central_profile
+
+    typical = replace(CFG, oracle=OracleConfig(person="typical"))
+    walk, planner = new_walk(0, "mpc_oracle", typical, {}, "route1")
+    assert isinstance(planner, OraclePlanner)
+    own = walk.walker.profile
+    assert own != central_profile()
+    for _ in range(300):
+        walk.step()
+    twins: list[GuidedWalk] = []
+    copy = GuidedWalk.copy
+
+    def spy(self: GuidedWalk, seed: np.random.SeedSequence | None = None) -> GuidedWalk:
+        twin = copy(self, seed)
+        twins.append(twin)
+        return twin
+
+    monkeypatch.setattr(GuidedWalk, "copy", spy)
+    obs = walk.begin()
+    assert obs is not None
+    planner._t_next = 0.0  # a decision now
+    planner.act(obs)
+    assert twins and all(t.walker.profile == central_profile() for t in twins)
+    assert walk.walker.profile is own  # the real walker is never touched
+    with pytest.raises(ValueError, match="person 'me'"):
+        OracleConfig(person="me")

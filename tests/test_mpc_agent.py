@@ -932,3 +932,49 @@ def test_extra_words_each_get_one_candidate_said_at_the_first_free_step() -> Non
     assert not p.silent_now_certain(np.zeros(20, dtype=np.int64))
     with pytest.raises(ValueError, match="extra_words: unknown or not allowed 'forward'"):
         MPCConfig(extra_words=("forward",))
+
+
+def test_extra_words_only_on_straights_where_the_exploring_guide_gave_them(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from pingnav.planning.exploring import ExploreConfig
+
+    cfg = MPCConfig(
+        horizon_steps=20, n_candidates=16, extra_words=("slight_left", "slight_right"),
+        extra_where="straights",
+    )  # fmt: skip
+    p = planner(l_plan()[1], config=cfg)
+    p.extra_allowed = False  # not on a straight: no extra candidates, as without words
+    default = np.zeros(20, dtype=np.int64)
+    default[6] = LEFT
+    seqs = p.candidates(0, default, np.random.default_rng(0))
+    assert not np.isin(seqs, [index_of("slight_left"), index_of("slight_right")]).any()
+    assert p.silent_now_certain(np.zeros(20, dtype=np.int64))
+    with pytest.raises(ValueError, match="extra_where must be one of"):
+        MPCConfig(extra_where="turns")
+    # the agent offers them only far from the leg's end and quiet for add_gap_s
+    plan, route = l_plan()
+    walker = ScriptedWalker([(0.0, 0.0), (CORNER_X, 0.0), (CORNER_X, 40.0)], FLOOR)
+    agent = PINGAgent(ToyTurner(), AgentConfig(mode="mpc", warmup_s=2.0, mpc=cfg),
+                      np.random.default_rng(0))  # fmt: skip
+    seen: list[tuple[bool, float, int]] = []
+    decide = MPCPlanner.decide_steps
+
+    def spy(self: MPCPlanner, *a: Any, **k: Any) -> Any:
+        tr = agent.navcog.tracker
+        quiet = 0
+        for x in reversed(agent._acts):
+            if x != 0:
+                break
+            quiet += 1
+        seen.append((self.extra_allowed, tr.legs[tr.leg].end_m - tr.s_m, quiet))
+        return decide(self, *a, **k)
+
+    monkeypatch.setattr(MPCPlanner, "decide_steps", spy)
+    sensing = PerfectSensing()
+    run_guided_walk(plan, route, walker, agent, sensing, sensing, WalkConfig(max_time_s=40.0))
+    bounds = ExploreConfig()
+    assert {a for a, _, _ in seen} == {True, False}
+    for allowed, left, quiet in seen:
+        on = left >= bounds.min_leg_left_m and quiet * 0.5 >= bounds.add_gap_s
+        assert allowed == on

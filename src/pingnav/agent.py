@@ -319,6 +319,23 @@ class PINGAgent:
         s = self.navcog.tracker.s_m
         return not any(abs(fc.at_m - s) < 5.0 for fc in self._reward.route.floor_changes)
 
+    def _on_a_straight(self, obs: Observation) -> bool:
+        """Where the exploring guide gives its corrections (:class:`ExploreConfig`'s
+        bounds): ``min_leg_left_m`` or more before the leg's end on the rules' tracker,
+        ``add_gap_s`` or more since the last word the agent gave."""
+        from pingnav.planning.exploring import ExploreConfig
+
+        bounds = ExploreConfig()
+        tr = self.navcog.tracker
+        if not 0 <= tr.leg < len(tr.legs) or tr.legs[tr.leg].end_m - tr.s_m < bounds.min_leg_left_m:
+            return False
+        quiet = 0
+        for a in reversed(self._acts):
+            if a != 0:
+                break
+            quiet += 1
+        return quiet * self.config.dt_s >= bounds.add_gap_s
+
     def _log(self, pose: tuple[float, float, float, int], out: list[Instruction]) -> int:
         """Log the estimate and the instruction given at it; update the model when due."""
         spoken = [i for i in out if not i.is_vibration]
@@ -419,6 +436,8 @@ class PINGAgent:
             return None
         t0 = time.perf_counter()
         draws = self._planner.draws
+        if self.config.mpc.extra_where == "straights":
+            self._planner.extra_allowed = self._on_a_straight(obs)
         d: Decision
         try:
             handle = prepare(self.model, member_tolerance=self.config.mpc.member_tolerance)

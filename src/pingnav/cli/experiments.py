@@ -723,6 +723,14 @@ def experiment_adaptation(
     "knowledge only).",
 )
 @click.option(
+    "--oracle-person",
+    type=click.Choice(["own", "typical"]),
+    default="own",
+    show_default=True,
+    help="Who walks in mpc_oracle's copies: the walker itself, or the cane population's "
+    "typical user in its place (the bound of a model that is the simulator, not the person).",
+)
+@click.option(
     "--oracle-words",
     default="",
     help="Comma-separated words the rules would not say (slight_left, slight_right, ...) "
@@ -754,6 +762,7 @@ def experiment_navigation(
     population: str,
     skip_silent: bool,
     oracle_start: str,
+    oracle_person: str,
     oracle_words: str,
     cohort_explore: bool,
     instruction_memory: bool,
@@ -796,6 +805,7 @@ def experiment_navigation(
     try:
         oracle = OracleConfig(
             start=oracle_start,
+            person=oracle_person,
             extra_words=tuple(w.strip() for w in oracle_words.split(",") if w.strip()),
         )
     except ValueError as e:

@@ -58,6 +58,9 @@ from pingnav.planning.batch import (
     to_executor_state,
 )
 
+EXTRA_WHERE = ("anywhere", "straights")
+"""Where the MPC offers its extra words (:attr:`MPCConfig.extra_where`)."""
+
 RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 """``(x, y, heading_rad, floor)`` of ``C x L`` predicted poses (floor per candidate) ->
 ``C x L`` rewards."""
@@ -114,6 +117,13 @@ class MPCConfig:
     default's sequence (what overlaps it left out).
     Words the rules would not say now, e.g. ``("slight_left", "slight_right")``: heading
     corrections; none by default (re-timings only)."""
+    extra_where: str = "anywhere"
+    """Where the ``extra_words`` candidates are offered: ``"anywhere"``, at every decision;
+    ``"straights"``, only where the exploring guide gives its corrections (a straight
+    stretch, :attr:`~pingnav.planning.exploring.ExploreConfig.min_leg_left_m` or more
+    before the leg's end, :attr:`~pingnav.planning.exploring.ExploreConfig.add_gap_s`
+    after the last word): a model trained on that guide's data has seen corrections only
+    there. The agent tells the planner (:attr:`MPCPlanner.extra_allowed`)."""
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 1 or self.n_candidates < 3 + len(self.extra_words):
@@ -121,6 +131,8 @@ class MPCConfig:
                 f"horizon_steps must be >= 1 and n_candidates >= {3 + len(self.extra_words)}"
             )
         check_extra_words(self.extra_words)
+        if self.extra_where not in EXTRA_WHERE:
+            raise ValueError(f"extra_where must be one of {', '.join(EXTRA_WHERE)}")
         if not 0.0 <= self.p_instruction <= 1.0 or not 0.0 < self.gamma <= 1.0:
             raise ValueError("p_instruction must be in [0, 1] and gamma in (0, 1]")
         if self.sampling not in ("perturb", "uniform"):
@@ -186,6 +198,9 @@ class MPCPlanner:
         self.config = config
         self.rng = rng
         self.draws = 0
+        self.extra_allowed = True
+        """Whether this decision offers the ``extra_words`` candidates (set by the agent
+        before each decision under ``extra_where="straights"``)."""
         """Random streams taken so far (:meth:`decision_rng`)."""
         self.previous: np.ndarray | None = None
         self.discount = config.gamma ** np.arange(config.horizon_steps)
@@ -302,7 +317,8 @@ class MPCPlanner:
             rows.append(self.sanitize(shifted, busy_steps))
         rows.append(np.zeros(length, dtype=np.int64))  # silence throughout
         first = min(max(int(busy_steps), 0), length - 1)
-        for name in cfg.extra_words:  # the word at the first free step, then the default
+        extra = cfg.extra_words if self.extra_allowed else ()
+        for name in extra:  # the word at the first free step, then the default
             row = rows[0].copy()
             row[first] = index_of(name)
             rows.append(self.sanitize(row, busy_steps))
@@ -331,7 +347,7 @@ class MPCPlanner:
             cfg.skip_silent_now
             and cfg.sampling == "perturb"
             and cfg.p_extra == 0.0
-            and not cfg.extra_words
+            and not (cfg.extra_words and self.extra_allowed)
             and len(head) >= reach
             and not np.asarray(head[:reach]).any()
             and (self.previous is None or len(self.previous) < 2 or self.previous[1] == 0)

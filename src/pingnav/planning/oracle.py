@@ -48,11 +48,21 @@ from pingnav.mdp.vocabulary import (
     nearest_index,
 )
 from pingnav.planning.navcog import NavCogConfig, NavCogPolicy
+from pingnav.walkers.profile import central_profile
 
-__all__ = ["ORACLE_STARTS", "TIMING_GRID", "OracleConfig", "OraclePlanner", "timing_configs"]
+__all__ = [
+    "ORACLE_PERSONS",
+    "ORACLE_STARTS",
+    "TIMING_GRID",
+    "OracleConfig",
+    "OraclePlanner",
+    "timing_configs",
+]
 
 ORACLE_STARTS = ("true", "belief")
 """Where the oracle's copies start (:attr:`OracleConfig.start`)."""
+ORACLE_PERSONS = ("own", "typical")
+"""Who walks in the oracle's copies (:attr:`OracleConfig.person`)."""
 
 TIMING_GRID: dict[str, tuple[float, ...]] = {
     "turn_lead_s": (1.0, 2.0, 3.0, 4.0),
@@ -111,10 +121,17 @@ class OracleConfig:
     drawn from the localizer's particles, one draw per replicate (the bound of a planner
     that knows the walker but, like every real planner, only what the localizer knows
     of where it is). See the module docstring."""
+    person: str = "own"
+    """Who walks in the copies: ``"own"``, the walker itself (its profile); ``"typical"``,
+    the centre of the cane population (:func:`~pingnav.walkers.profile.central_profile`)
+    in its place, as it is now: the bound of a planner whose model is the simulator but
+    not this person's (what personalizing a perfect model class could add)."""
 
     def __post_init__(self) -> None:
         if self.replicates < 1 or self.max_candidates < 0 or self.horizon_s <= 0:
             raise ValueError("replicates >= 1, max_candidates >= 0 and horizon_s > 0")
+        if self.person not in ORACLE_PERSONS:
+            raise ValueError(f"person {self.person!r} is not one of {', '.join(ORACLE_PERSONS)}")
         if self.start not in ORACLE_STARTS:
             raise ValueError(f"start {self.start!r} is not one of {', '.join(ORACLE_STARTS)}")
         check_extra_words(self.extra_words)
@@ -198,6 +215,7 @@ class OraclePlanner:
         self.rollouts = 0
         self.belief_misses = 0
         self._belief: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._typical = central_profile()
 
     # ------------------------------------------------------------------ policy
     @property
@@ -325,6 +343,8 @@ class OraclePlanner:
             walk.policy = policy
         if c.start == "belief":
             self._relocate(twin, seed)
+        if c.person == "typical":
+            twin.walker.assume_profile(self._typical)
         guide = self._guide.fork()
         assert self._reward is not None
         rr, k = self._reward, self._k

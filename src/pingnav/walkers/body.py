@@ -154,17 +154,7 @@ class Body:
         self.floor = floor
         self.t = t
         self.v = 0.0
-        self.vpref = p.preferred_speed_mps
-        self.cadence = p.cadence_steps_per_s
-        self.acc = p.accel_mps2
-        self.bias = math.radians(p.veer_bias_deg_per_step)
-        self.noise = math.radians(p.veer_noise_deg_per_step)
-        self.init_sd = math.radians(p.initial_heading_sd_deg)
-        self.reach = p.cane_reach_m
-        sw = math.radians(p.cane_sweep_deg)
-        self.sw_c = math.cos(sw)
-        self.sw_s = math.sin(sw)
-        self.omega = math.radians(p.angular_speed_dps)
+        self.take_profile(p)
         self.distance = 0.0
         self.steps = 0
         self.phase = 0.0
@@ -186,6 +176,20 @@ class Body:
         self.travel_x = self.ref_x
         self.travel_y = self.ref_y
         """The same over about ``cfg.travel_heading_m``."""
+
+    def take_profile(self, p: WalkerProfile) -> None:
+        """The constants of gait, veer, cane and turning that come from profile ``p``."""
+        self.vpref = p.preferred_speed_mps
+        self.cadence = p.cadence_steps_per_s
+        self.acc = p.accel_mps2
+        self.bias = math.radians(p.veer_bias_deg_per_step)
+        self.noise = math.radians(p.veer_noise_deg_per_step)
+        self.init_sd = math.radians(p.initial_heading_sd_deg)
+        self.reach = p.cane_reach_m
+        sw = math.radians(p.cane_sweep_deg)
+        self.sw_c = math.cos(sw)
+        self.sw_s = math.sin(sw)
+        self.omega = math.radians(p.angular_speed_dps)
 
     def emit(self, t: float, kind: EventKind, **info: Any) -> None:
         """Log a :class:`WalkerEvent` at ``t`` [s]."""

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -561,3 +561,16 @@ def sample_population(
     aids = ["guide_dog"] * n_dog + ["cane"] * (n - n_dog)
     order = rng.permutation(n) if n else np.zeros(0, dtype=int)
     return [sample_profile(rng, aid=aids[int(i)], wide=wide) for i in order]
+
+
+class _Centre:
+    """A stand-in generator whose every standard normal is 0 (the population's centre)."""
+
+    def standard_normal(self, n: int) -> np.ndarray:
+        return np.zeros(n)
+
+
+def central_profile(aid: str = "cane") -> WalkerProfile:
+    """The centre of the ``aid`` population: :func:`sample_profile` with every latent
+    draw at 0 (its typical user, who is no user in particular)."""
+    return sample_profile(cast("np.random.Generator", _Centre()), aid=aid)

@@ -130,6 +130,16 @@ class Walker:
         """The true pose now."""
         return self._pose
 
+    def assume_profile(self, profile: WalkerProfile) -> None:
+        """From now on walk and react as ``profile`` says, where it is and as it is now
+        (its turn or pause under way, its random stream): another person in this one's
+        place. Used by the belief-space bound with a person it does not know
+        (:mod:`pingnav.planning.oracle`)."""
+        self.profile = profile
+        self._body.take_profile(profile)
+        for part in (self._recovery, self._turns, self._cane, self._lift):
+            part.profile = profile
+
     def translate(self, dx_m: float, dy_m: float) -> bool:
         """Move the walker by (``dx_m``, ``dy_m``) [m] on its floor, every part of its
         state that is a place with it (the body, the cane's last contact), its heading,
