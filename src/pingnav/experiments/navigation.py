@@ -376,6 +376,8 @@ def _trial_row(
         **m,
         "decision_ms_median": float(np.median(dec) * 1000.0) if dec else None,
         "n_decisions": len(dec),
+        # mpc_oracle from the belief: copies that stayed at the true position
+        "belief_misses": getattr(agent, "belief_misses", None),
         "n_updates": len(ups),
         "rejected_updates": sum(not u["accepted"] for u in ups),
         "wall_s": round(wall_s, 2),
