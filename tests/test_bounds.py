@@ -176,17 +176,28 @@ def test_the_belief_bound_starts_its_copies_at_the_localizers_particles() -> Non
 
 
 def test_a_translated_walker_keeps_its_state_and_refuses_walls() -> None:
+    from pingnav.walkers.body import WalkerMode
+
     walk, _ = new_walk(0, "navcog", CFG, {}, "route1")
     for _ in range(100):
         walk.step()
     w = walk.walker
+    b = w._body
     p = w.pose
+    w._cane.contact_x, w._cane.contact_y = p.x + 0.5, p.y
     assert w.translate(0.2, -0.1)
     q = w.pose
     assert (q.x, q.y, q.heading_rad, q.floor) == pytest.approx(
         (p.x + 0.2, p.y - 0.1, p.heading_rad, p.floor)
     )
-    assert not w.translate(1e4, 0.0)  # off the plan: refused, nothing moved
+    assert (w._cane.contact_x, w._cane.contact_y) == pytest.approx((p.x + 0.7, p.y - 0.1))
+    # the nearest wall along +x: refused there, nothing moved
+    d = next(d for d in np.arange(0.1, 50.0, 0.1) if b.grid.at(q.x + d, q.y) == 0.0)
+    assert not w.translate(float(d), 0.0)
+    assert w.pose == q
+    assert not w.translate(1e4, 0.0)  # off the plan
+    b.mode = WalkerMode.TO_LIFT  # on its way to a lift: not moved even into free space
+    assert not w.translate(0.1, 0.0)
     assert w.pose == q
 
 

@@ -952,29 +952,42 @@ def test_extra_words_only_on_straights_where_the_exploring_guide_gave_them(
     assert p.silent_now_certain(np.zeros(20, dtype=np.int64))
     with pytest.raises(ValueError, match="extra_where must be one of"):
         MPCConfig(extra_where="turns")
-    # the agent offers them only far from the leg's end and quiet for add_gap_s
+    # the agent offers them only far from the leg's end, add_gap_s after its last word
     plan, route = l_plan()
     walker = ScriptedWalker([(0.0, 0.0), (CORNER_X, 0.0), (CORNER_X, 40.0)], FLOOR)
     agent = PINGAgent(ToyTurner(), AgentConfig(mode="mpc", warmup_s=2.0, mpc=cfg),
                       np.random.default_rng(0))  # fmt: skip
-    seen: list[tuple[bool, float, int]] = []
+    now = [0.0]
+    spoken: list[float] = []  # when the agent gave a word (from its own outputs)
+    seen: list[tuple[float, bool, float, bool]] = []
     decide = MPCPlanner.decide_steps
 
     def spy(self: MPCPlanner, *a: Any, **k: Any) -> Any:
         tr = agent.navcog.tracker
-        quiet = 0
-        for x in reversed(agent._acts):
-            if x != 0:
-                break
-            quiet += 1
-        seen.append((self.extra_allowed, tr.legs[tr.leg].end_m - tr.s_m, quiet))
+        left = tr.legs[tr.leg].end_m - tr.s_m
+        seen.append((now[0], self.extra_allowed, left, agent._pending is not None))
         return decide(self, *a, **k)
 
     monkeypatch.setattr(MPCPlanner, "decide_steps", spy)
+
+    class Watch:
+        name = "watch"
+
+        def reset(self, r: Route, p: FloorPlan) -> None:
+            agent.reset(r, p)
+
+        def act(self, obs: Observation) -> list[Instruction]:
+            now[0] = obs.t_s
+            out = agent.act(obs)
+            if any(not i.is_vibration for i in out):
+                spoken.append(obs.t_s)
+            return out
+
     sensing = PerfectSensing()
-    run_guided_walk(plan, route, walker, agent, sensing, sensing, WalkConfig(max_time_s=40.0))
+    run_guided_walk(plan, route, walker, Watch(), sensing, sensing, WalkConfig(max_time_s=40.0))
     bounds = ExploreConfig()
-    assert {a for a, _, _ in seen} == {True, False}
-    for allowed, left, quiet in seen:
-        on = left >= bounds.min_leg_left_m and quiet * 0.5 >= bounds.add_gap_s
-        assert allowed == on
+    assert {a for _, a, _, _ in seen} == {True, False}
+    for t, allowed, left, pending in seen:
+        last = max((s for s in spoken if s < t - 1e-9), default=-math.inf)
+        on = not pending and t - last >= bounds.add_gap_s and left >= bounds.min_leg_left_m
+        assert allowed == on, (t, allowed, left, pending, last)

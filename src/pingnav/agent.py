@@ -168,6 +168,8 @@ class PINGAgent:
         self._t_walk = 0.0
         self._planner: MPCPlanner | None = None
         self._pending: tuple[Instruction, float] | None = None
+        self._last_word_s = -math.inf
+        """When the agent last gave a spoken instruction [s] (``extra_where="straights"``)."""
         # the logged estimates of an update due, and the walking time it fell due at
         self._update_due: tuple[list[Logged], float] | None = None
         self._replay: list[Instruction] | None = None
@@ -279,7 +281,7 @@ class PINGAgent:
         if rules_drive:
             if tick:
                 self._log((e.x, e.y, e.heading_rad, e.floor), rules)
-            return rules
+            return self._said(obs, rules)
         spoken = [i for i in rules if not i.is_vibration]
         vib = [i for i in rules if i.is_vibration]
         # what the planner has no word for (the arrival, the re-route notice, landmarks)
@@ -293,7 +295,7 @@ class PINGAgent:
         if own or not tick:  # between decisions NavCog's vibrations still play
             if tick:
                 self._log((e.x, e.y, e.heading_rad, e.floor), own)
-            return vib + own
+            return self._said(obs, vib + own)
         pending = None if self._pending is None else self._pending[0]
         decision = yield from self._decide(obs, [pending] if pending is not None else [])
         if (
@@ -305,7 +307,7 @@ class PINGAgent:
             self._pending = None
         out = [] if decision is None else [decision]
         self._log((e.x, e.y, e.heading_rad, e.floor), out)
-        return vib + out
+        return self._said(obs, vib + out)
 
     # ------------------------------------------------------------------ internals
     def _mpc_leg(self, e: Any) -> bool:
@@ -319,22 +321,26 @@ class PINGAgent:
         s = self.navcog.tracker.s_m
         return not any(abs(fc.at_m - s) < 5.0 for fc in self._reward.route.floor_changes)
 
+    def _said(self, obs: Observation, out: list[Instruction]) -> list[Instruction]:
+        """``out``, noting the time when it holds a spoken instruction."""
+        if any(not i.is_vibration for i in out):
+            self._last_word_s = obs.t_s
+        return out
+
     def _on_a_straight(self, obs: Observation) -> bool:
-        """Where the exploring guide gives its corrections (:class:`ExploreConfig`'s
-        bounds): ``min_leg_left_m`` or more before the leg's end on the rules' tracker,
-        ``add_gap_s`` or more since the last word the agent gave."""
+        """Where the exploring guide gives its corrections (its ``_may_add`` under
+        :class:`ExploreConfig`'s default bounds): no word of NavCog's pending,
+        ``add_gap_s`` or more since the agent last spoke, ``min_leg_left_m`` or more
+        before the leg's end on the rules' tracker."""
         from pingnav.planning.exploring import ExploreConfig
 
         bounds = ExploreConfig()
-        tr = self.navcog.tracker
-        if not 0 <= tr.leg < len(tr.legs) or tr.legs[tr.leg].end_m - tr.s_m < bounds.min_leg_left_m:
+        if self._pending is not None or obs.t_s - self._last_word_s < bounds.add_gap_s:
             return False
-        quiet = 0
-        for a in reversed(self._acts):
-            if a != 0:
-                break
-            quiet += 1
-        return quiet * self.config.dt_s >= bounds.add_gap_s
+        tr = self.navcog.tracker
+        if not 0 <= tr.leg < len(tr.legs):
+            return False
+        return bool(tr.legs[tr.leg].end_m - tr.s_m >= bounds.min_leg_left_m)
 
     def _log(self, pose: tuple[float, float, float, int], out: list[Instruction]) -> int:
         """Log the estimate and the instruction given at it; update the model when due."""

@@ -719,16 +719,25 @@ def experiment_adaptation(
     default="true",
     show_default=True,
     help="Where mpc_oracle's copies of the walk start: the walker's true position, or a "
-    "position drawn from the localizer's particles (the bound with the localizer's "
-    "knowledge only).",
+    "position drawn from the localizer's particles (the copies keep the walker's true "
+    "heading and state: the bound with the localizer's knowledge of position).",
 )
 @click.option(
     "--oracle-person",
     type=click.Choice(["own", "typical"]),
     default="own",
     show_default=True,
-    help="Who walks in mpc_oracle's copies: the walker itself, or the cane population's "
-    "typical user in its place (the bound of a model that is the simulator, not the person).",
+    help="Who walks in mpc_oracle's copies: the walker itself, or the study population's "
+    "typical cane user in its place (the bound of a model that is the simulator, not the "
+    "person).",
+)
+@click.option(
+    "--oracle-replicates",
+    type=count(100),
+    default=2,
+    show_default=True,
+    help="Noise replicates per candidate of mpc_oracle (with --oracle-start belief, also "
+    "its draws from the localizer's particles).",
 )
 @click.option(
     "--oracle-words",
@@ -763,6 +772,7 @@ def experiment_navigation(
     skip_silent: bool,
     oracle_start: str,
     oracle_person: str,
+    oracle_replicates: int,
     oracle_words: str,
     cohort_explore: bool,
     instruction_memory: bool,
@@ -806,6 +816,7 @@ def experiment_navigation(
         oracle = OracleConfig(
             start=oracle_start,
             person=oracle_person,
+            replicates=oracle_replicates,
             extra_words=tuple(w.strip() for w in oracle_words.split(",") if w.strip()),
         )
     except ValueError as e:

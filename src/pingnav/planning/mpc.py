@@ -198,10 +198,10 @@ class MPCPlanner:
         self.config = config
         self.rng = rng
         self.draws = 0
+        """Random streams taken so far (:meth:`decision_rng`)."""
         self.extra_allowed = True
         """Whether this decision offers the ``extra_words`` candidates (set by the agent
         before each decision under ``extra_where="straights"``)."""
-        """Random streams taken so far (:meth:`decision_rng`)."""
         self.previous: np.ndarray | None = None
         self.discount = config.gamma ** np.arange(config.horizon_steps)
         self.random_actions = (

@@ -23,7 +23,21 @@ The candidates, like MPC's re-timings of NavCog's sequence:
 
 Each rollout is scored with :class:`~pingnav.mdp.reward.RouteReward` on the copy's *true*
 poses every 0.5 s (0 after arriving); the best mean return is taken when it beats the
-default's by more than ``margin``. Cost: one decision walks ``(1 + candidates) x
+default's by more than ``margin``.
+
+What the copies know (:class:`OracleConfig`): by default everything, the walker where it
+truly is. With ``start="belief"`` each replicate's copy has its walker moved
+(:meth:`~pingnav.walkers.walker.Walker.translate`) to a position drawn by weight from the
+localizer's particles on the estimate's floor, from the replicate's own stream (the same
+draw for every candidate), and the reward's waypoint follows the estimate: the planner
+knows where the walker is only as the localizer does. The copies still carry the
+walker's true heading and internal state (a turn, a pause, a reaction under way), a
+decision is the rules' default where the estimate's floor is not the walker's, and a
+copy whose draws all land where the walker cannot stand stays at the true position
+(``belief_misses``). With ``person="typical"`` the copies walk as the study
+population's typical cane user (:func:`~pingnav.walkers.profile.central_profile`, put in
+the walker's place by :meth:`~pingnav.walkers.walker.Walker.assume_profile`): a perfect
+model class that does not know the person. Cost: one decision walks ``(1 + candidates) x
 replicates`` copies ``horizon_s`` ahead (about 0.06 s of CPU per 15 s copy).
 """
 
@@ -119,11 +133,12 @@ class OracleConfig:
     """Where the copies start: ``"true"``, the walker where it is (the bound of a planner
     that knows the walker and where it is); ``"belief"``, the walker moved to a position
     drawn from the localizer's particles, one draw per replicate (the bound of a planner
-    that knows the walker but, like every real planner, only what the localizer knows
-    of where it is). See the module docstring."""
+    that knows the walker, its heading and state, but, like every real planner, only what
+    the localizer knows of where it is). See the module docstring."""
     person: str = "own"
     """Who walks in the copies: ``"own"``, the walker itself (its profile); ``"typical"``,
-    the centre of the cane population (:func:`~pingnav.walkers.profile.central_profile`)
+    the centre of the study's cane population
+    (:func:`~pingnav.walkers.profile.central_profile`)
     in its place, as it is now: the bound of a planner whose model is the simulator but
     not this person's (what personalizing a perfect model class could add)."""
 
@@ -247,7 +262,8 @@ class OraclePlanner:
         c = self.config
         assert self._walk is not None, "attach the walk first"
         t = obs.t_s
-        if t + 1e-9 >= self._t_reward:  # the true pose's next waypoint, every 0.5 s
+        if t + 1e-9 >= self._t_reward:  # the next waypoint (of the true pose, or the
+            # estimate's from the belief), every 0.5 s
             self._t_reward = t + 0.5 - 1e-6
             assert self._reward is not None
             p = obs.estimate if c.start == "belief" else self._walk.pose
@@ -384,7 +400,8 @@ class OraclePlanner:
         """Move ``twin``'s walker to a particle drawn by weight from its replicate's own
         stream (the same draw for every candidate: common random numbers), redrawing up to
         ``_BELIEF_TRIES`` times where the walker cannot stand; ``belief_misses`` counts
-        the copies that stayed at the true position."""
+        the copies (rollouts, as ``rollouts`` counts them) that stayed at the true
+        position."""
         assert self._belief is not None
         xs, ys, w = self._belief
         rng = np.random.default_rng(
