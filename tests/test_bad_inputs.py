@@ -411,8 +411,11 @@ def test_ctrl_c_exits_130_and_leaves_nothing(
     interrupted = 0
     for offset in offsets_s:
         proc = subprocess.Popen(
-            cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-        )
+            cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            # Ctrl-C as in a terminal, even where this run was started with SIGINT ignored
+            # (a background job of a non-interactive shell): the child inherits that
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )  # fmt: skip
         time.sleep(offset)
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
