@@ -328,19 +328,18 @@ class PINGAgent:
         return out
 
     def _on_a_straight(self, obs: Observation) -> bool:
-        """Where the exploring guide gives its corrections (its ``_may_add`` under
-        :class:`ExploreConfig`'s default bounds): no word of NavCog's pending,
-        ``add_gap_s`` or more since the agent last spoke, ``min_leg_left_m`` or more
-        before the leg's end on the rules' tracker."""
-        from pingnav.planning.exploring import ExploreConfig
+        """Where the exploring guide gives its corrections under :class:`ExploreConfig`'s
+        default bounds (:func:`~pingnav.planning.exploring.on_a_straight`), NavCog's
+        pending word as the one waiting and the agent's last word as the last."""
+        from pingnav.planning.exploring import ExploreConfig, on_a_straight
 
-        bounds = ExploreConfig()
-        if self._pending is not None or obs.t_s - self._last_word_s < bounds.add_gap_s:
-            return False
-        tr = self.navcog.tracker
-        if not 0 <= tr.leg < len(tr.legs):
-            return False
-        return bool(tr.legs[tr.leg].end_m - tr.s_m >= bounds.min_leg_left_m)
+        return on_a_straight(
+            ExploreConfig(),
+            obs.t_s,
+            self._last_word_s,
+            self._pending is not None,
+            self.navcog.tracker.leg_left_m,
+        )
 
     def _log(self, pose: tuple[float, float, float, int], out: list[Instruction]) -> int:
         """Log the estimate and the instruction given at it; update the model when due."""
@@ -483,14 +482,11 @@ class PINGAgent:
         if d.action == 0:
             return None
         tracker = self.navcog.tracker
-        s_m = tracker.s_m
-        leg_end = None
-        if 0 <= tracker.leg < len(tracker.legs):
-            leg_end = max(tracker.legs[tracker.leg].end_m - s_m, 1.0)
+        left = tracker.leg_left_m
         return realize(
             PLANNER_VOCABULARY[d.action],
-            to_leg_end_m=leg_end,
-            floor=next_floor(self._reward.route, e.floor, s_m),
+            to_leg_end_m=None if left is None else max(left, 1.0),
+            floor=next_floor(self._reward.route, e.floor, tracker.s_m),
         )
 
     def _navcog_sequence(

@@ -18,6 +18,11 @@ SEED = click.IntRange(0, 2**63 - 1)
 WORKERS = click.IntRange(1, 512)
 
 
+def comma_list(value: str) -> tuple[str, ...]:
+    """The items of a comma-separated option value, stripped, empty ones left out."""
+    return tuple(x.strip() for x in value.split(",") if x.strip())
+
+
 def count(most: int) -> click.IntRange:
     """A count option: at least 1 and at most ``most`` (a guard against typos)."""
     return click.IntRange(1, most)

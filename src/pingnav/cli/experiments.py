@@ -20,6 +20,7 @@ from pingnav.cli.common import (
     _StageBars,
     cli,
     cohort_options,
+    comma_list,
     count,
     route_options,
     runner_options,
@@ -216,7 +217,7 @@ def reproduce(
     from pingnav.experiments.runner import make_runner
 
     cfg = ReproduceConfig(quick=quick, seed=seed, workers=workers, shared_data=_default_data())
-    names = None if stages is None else [x.strip() for x in stages.split(",") if x.strip()]
+    names = None if stages is None else list(comma_list(stages))
     with (
         make_runner(runner_kind, workers=workers, address=ray_address) as runner,
         _StageBars(unit="step") as tick,
@@ -430,7 +431,7 @@ def benchmark_prediction(
     base = PredictionConfig.standard() if protocol == "standard" else PredictionConfig()
     cfg = dataclasses.replace(base, seed=seed, workers=workers)
     if models is not None:
-        names = tuple(m.strip() for m in models.split(",") if m.strip())
+        names = comma_list(models)
         cfg = dataclasses.replace(cfg, models=names)
     if quick:
         cfg = cfg.quick()
@@ -538,7 +539,7 @@ def benchmark_counterfactual(
 
     if quick:
         walkers, events, users, updates = 2, 1, 3, 100
-    names = tuple(m.strip() for m in models.split(",") if m.strip())
+    names = comma_list(models)
     nav = NavigationConfig(
         policies=("mpc_agnostic", "ping"),
         cohort_users=users,
@@ -550,7 +551,7 @@ def benchmark_counterfactual(
     )
     cfg = CounterfactualConfig(
         walkers=walkers, seed=seed, events_per_walk=events, models=names,
-        insert_words=tuple(w.strip() for w in insert_words.split(",") if w.strip()),
+        insert_words=comma_list(insert_words),
         navigation=nav, workers=workers,
     )  # fmt: skip
     with (
@@ -630,9 +631,7 @@ def experiment_adaptation(
 
     cfg = AdaptationConfig(seed=seed, workers=workers)
     if schemes is not None:
-        cfg = dataclasses.replace(
-            cfg, schemes=tuple(x.strip() for x in schemes.split(",") if x.strip())
-        )
+        cfg = dataclasses.replace(cfg, schemes=comma_list(schemes))
     if quick:
         cfg = cfg.quick()
     data = DataSource(dataset, _default_data(), seed=seed, groups=("WC",))
@@ -817,7 +816,7 @@ def experiment_navigation(
             start=oracle_start,
             person=oracle_person,
             replicates=oracle_replicates,
-            extra_words=tuple(w.strip() for w in oracle_words.split(",") if w.strip()),
+            extra_words=comma_list(oracle_words),
         )
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--oracle-words") from None
@@ -840,9 +839,7 @@ def experiment_navigation(
         routes=_route_ends(start, goal, routes),
     )
     if policies is not None:
-        cfg = dataclasses.replace(
-            cfg, policies=tuple(x.strip() for x in policies.split(",") if x.strip())
-        )
+        cfg = dataclasses.replace(cfg, policies=comma_list(policies))
     with (
         make_runner(runner_kind, workers=workers, address=ray_address) as runner,
         _StageBars(unit="it") as tick,

@@ -13,6 +13,7 @@ from pingnav.cli.common import (
     _count_bar,
     _default_data,
     cli,
+    comma_list,
     count,
     runner_options,
     shown,
@@ -123,7 +124,7 @@ def sweep_prediction(
     from pingnav.experiments.datasets import DataSource
     from pingnav.experiments.prediction import PredictionConfig
 
-    names = tuple(m.strip() for m in models.split(",") if m.strip())
+    names = comma_list(models)
     base = PredictionConfig(models=names, seed=seed, workers=1, max_folds=folds)
     if updates is not None:
         base = dataclasses.replace(base, lstm_updates=updates)
@@ -179,6 +180,6 @@ def sweep_navigation(
         trials=trials, seed=seed, workers=1, model_updates=model_updates, cohort_users=cohort_users
     )
     if policies is not None:
-        names = tuple(x.strip() for x in policies.split(",") if x.strip())
+        names = comma_list(policies)
         base = dataclasses.replace(base, policies=names)
     _run_sweep("navigation", base, grid, out, runner_kind, ray_address, workers)

@@ -386,6 +386,14 @@ class RouteTracker:
         """The last progress along the route [m]."""
         return self._s
 
+    @property
+    def leg_left_m(self) -> float | None:
+        """How much of the current leg lies ahead of the last progress [m] (None when
+        the route has no leg)."""
+        if not 0 <= self._leg < len(self.legs):
+            return None
+        return float(self.legs[self._leg].end_m - self._s)
+
     # ------------------------------------------------------------------ queries
     def update(self, pose: Pose) -> TrackPoint:
         """Project ``pose`` onto the route and advance the tracker's progress."""

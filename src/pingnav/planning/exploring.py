@@ -50,7 +50,7 @@ from pingnav.mdp.vocabulary import (
 )
 from pingnav.planning.navcog import NavCogConfig, NavCogPolicy
 
-__all__ = ["ExploreConfig", "ExploringPolicy"]
+__all__ = ["ExploreConfig", "ExploringPolicy", "on_a_straight"]
 
 _TIMED = (InstructionType.TURN, InstructionType.SLIGHT_TURN, InstructionType.DIAGONAL_TURN)
 _DROPPABLE = (InstructionType.FORWARD, InstructionType.APPROACHING)
@@ -219,12 +219,6 @@ class ExploringPolicy:
                 ch["rules_t_s"] = t
                 return
 
-    def _leg_left_m(self) -> float | None:
-        tr = self.rules.tracker
-        if not 0 <= tr.leg < len(tr.legs):
-            return None
-        return float(tr.legs[tr.leg].end_m - tr.s_m)
-
     def _may_add(self, obs: Observation, dt_s: float, rate_per_min: float | None = None) -> bool:
         """Whether a word is added now, at ``rate_per_min`` (default ``add_rate_per_min``)
         where the bounds allow one; no draw is taken at a rate of 0."""
@@ -232,15 +226,30 @@ class ExploringPolicy:
         rate = c.add_rate_per_min if rate_per_min is None else rate_per_min
         if rate <= 0:
             return False
-        if obs.speaking or obs.t_s - self._last_word_s < c.add_gap_s or self._held:
-            return False
-        left = self._leg_left_m()
-        if left is None or left < c.min_leg_left_m:
+        waiting = obs.speaking or bool(self._held)
+        if not on_a_straight(c, obs.t_s, self._last_word_s, waiting, self.rules.tracker.leg_left_m):
             return False
         return bool(self.rng.random() < rate / 60.0 * dt_s)
 
     def _added(self) -> Instruction | None:
-        left = self._leg_left_m()
+        left = self.rules.tracker.leg_left_m
         if left is None:
             return None
         return realize(PLANNER_VOCABULARY[FORWARD_INDEX], to_leg_end_m=left)
+
+
+def on_a_straight(
+    config: ExploreConfig,
+    t_s: float,
+    last_word_s: float,
+    waiting: bool,
+    leg_left_m: float | None,
+) -> bool:
+    """Where the exploring guide may add a word (a "proceed" or a correction) at ``t_s``:
+    no word waiting to be said (``waiting``), ``add_gap_s`` or more since the last word
+    (at ``last_word_s``), ``min_leg_left_m`` or more of the leg ahead (``leg_left_m``,
+    None: no leg). The PING agent offers its extra words by the same rule
+    (``MPCConfig.extra_where="straights"``)."""
+    if waiting or t_s - last_word_s < config.add_gap_s:
+        return False
+    return leg_left_m is not None and leg_left_m >= config.min_leg_left_m
