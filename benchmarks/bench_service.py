@@ -30,7 +30,9 @@ before and after. Targets (issue 16): p99 at most 200 ms for ``ping`` (the decis
 concurrent sessions batched), 20 ms for ``navcog``; ``meets_target`` judges the
 service's latency (``service_ms``), the round trip is reported beside it;
 ``over_target`` counts the estimates whose service time was over the target, by the
-walk's time (per 10 s).
+walk's time (per 10 s, and per second in the first 10 s), and the share of their
+service time that was the decision (``decision_share``, mean; the rest: the commit and
+the event loop's waits).
 
     python benchmarks/bench_service.py --policy navcog
     python benchmarks/bench_service.py --policy ping
@@ -234,9 +236,15 @@ def over_target(stats: Any, target_ms: float) -> dict[str, Any]:
     spread over the walk (counts per 10 s of walk time)."""
     slow = [t for t, ms in zip(stats.walk_s, stats.service_ms, strict=True) if ms > target_ms]
     bins = Counter(int(t // 10) * 10 for t in slow)
+    first = Counter(int(t) for t in slow if t < 10.0)
+    share = [
+        d / ms for ms, d in zip(stats.service_ms, stats.decision_ms, strict=True) if ms > target_ms
+    ]
     return {
         "count": len(slow),
         "by_walk_time": {f"{k}-{k + 10}s": n for k, n in sorted(bins.items())},
+        "first_10s_by_second": {f"{k}-{k + 1}s": n for k, n in sorted(first.items())},
+        "decision_share": round(sum(share) / len(share), 3) if share else None,
     }
 
 

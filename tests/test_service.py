@@ -11,6 +11,7 @@ import asyncio
 import hashlib
 import json
 import os
+import re
 import signal
 import socket
 import sqlite3
@@ -404,6 +405,21 @@ def test_ping_profile_persists_and_the_next_session_starts_from_it(ping_server: 
     assert p2["walks"] == 2 and p2["updates"] > p1["updates"]
     # the second session's model went on counting from the first one's: it was loaded
     assert _model_counter(ping_server, u["id"]) == p2["updates"]
+
+
+def test_the_ping_server_warms_up_before_it_is_ready_and_leaves_no_trace(
+    ping_server: Server,
+) -> None:
+    log = ping_server.log.read_text()
+    warmed = re.search(r"warmed up in [0-9.]+ s \(model updates: (\d+)\)", log)
+    assert warmed is not None and int(warmed.group(1)) >= 1  # its model update ran
+    assert log.index("warmed up in") < log.index("pingnav service ready")
+    with sqlite3.connect(ping_server.db) as con:  # the throwaway walk wrote nothing
+        users = {r[0] for r in con.execute("select id from users")}
+        owners = {r[0] for t in ("sessions", "profiles") for r in con.execute(
+            f"select user_id from {t}"
+        )}  # fmt: skip
+    assert "" not in users and owners <= users
 
 
 def _descendants(pid: int) -> list[int]:

@@ -99,6 +99,11 @@ class Live:
     agent's own model: ``await_updates``)."""
 
 
+WARM_UP_WALK_S = 36.0
+"""The warm-up's walk [s]: past NavCog's 30 s warm-up, the first model update (at 30 s of
+walking) and a few planned decisions."""
+
+
 class Service:
     """Everything the app's routes share."""
 
@@ -150,6 +155,43 @@ class Service:
             self.models = load_experts(self.config, say)
             if not self.config.await_updates:
                 self.trainer = Trainer(self.models["experts"])
+            if self.config.warm_up:
+                self.warm_up(say)
+
+    def warm_up(self, say: Any = print) -> None:
+        """Pay this process's first-use costs before the first sessions do: one throwaway
+        PING agent guides a simulated walker (the reference client's) on the embedded
+        building past NavCog's warm-up, its first model update (trained and put in place
+        as a session's is) and its first planned decisions. Without it, the first PING
+        session's first estimate imported scipy.stats (0.4-1.1 s) and its first model
+        update PyTorch's optimizer and compiler modules (about 2 s); either stalls every
+        session's decisions while it runs (docs/service.md, "First use")."""
+        from pingnav.planning.batch import drive
+        from pingnav.service.client import ReplayWalk
+        from pingnav.service.protocol import Estimate
+
+        t0 = time.perf_counter()
+        agent = self.new_policy("ping", "", "0")
+        rw = ReplayWalk("route1", 0, "ping", max_time_s=WARM_UP_WALK_S + 5.0)
+        guide = Guide(
+            rw.walk.plan,
+            rw.walk.route,
+            agent,
+            dt_s=self.config.dt_s,
+            estimate_period_s=self.config.estimate_period_s,
+        )
+        while rw.walk.t_s < WARM_UP_WALK_S and not rw.finished:
+            m = rw.estimate()
+            est = Estimate(m["t_s"], m["x"], m["y"], m["floor"], m["heading_rad"], m["speaking"])
+            guide.check(est)
+            rw.apply(drive(guide.steps(est)))
+            job = None if self.config.await_updates else agent.take_pending_update()
+            if job is not None:
+                job.run(None if self.trainer is None else self.trainer.train)
+                agent.apply_update(job)
+            elif agent.update_pending:
+                agent.run_pending_update()
+        say(f"warmed up in {time.perf_counter() - t0:.1f} s (model updates: {len(agent.updates)})")
 
     # -------------------------------------------------------------- users
     def user_of(self, token: str | None) -> str:

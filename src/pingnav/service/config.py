@@ -47,6 +47,11 @@ class ServiceConfig:
     """Messages a session may send at once before the rate limit applies."""
     max_frame_bytes: int = 8192
     """Larger frames are refused with an error frame."""
+    warm_up: bool = True
+    """At start-up, before ``/v1/health`` answers, guide one simulated PING walk past its
+    first model update and planned decisions (:meth:`pingnav.service.app.Service.warm_up`),
+    so that no session pays the process's first-use costs; False: start at once (tests
+    that do not measure time)."""
     batch_window_ms: float = 2.0
     """PING decisions arriving within this long are served together [ms]."""
     decision_budget_ms: float = 100.0
