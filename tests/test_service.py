@@ -411,8 +411,9 @@ def test_the_ping_server_warms_up_before_it_is_ready_and_leaves_no_trace(
     ping_server: Server,
 ) -> None:
     log = ping_server.log.read_text()
-    warmed = re.search(r"warmed up in [0-9.]+ s \(model updates: (\d+)\)", log)
+    warmed = re.search(r"warmed up in [0-9.]+ s \(model updates: (\d+); profile of (\d+)", log)
     assert warmed is not None and int(warmed.group(1)) >= 1  # its model update ran
+    assert int(warmed.group(2)) > 0  # and its profile was serialized as a commit does
     assert log.index("warmed up in") < log.index("pingnav service ready")
     with sqlite3.connect(ping_server.db) as con:  # the throwaway walk wrote nothing
         users = {r[0] for r in con.execute("select id from users")}

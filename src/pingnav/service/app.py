@@ -165,7 +165,11 @@ class Service:
         as a session's is) and its first planned decisions. Without it, the first PING
         session's first estimate imported scipy.stats (0.4-1.1 s) and its first model
         update PyTorch's optimizer and compiler modules (about 2 s); either stalls every
-        session's decisions while it runs (docs/service.md, "First use")."""
+        session's decisions while it runs, and the first commit of an updated profile
+        imported the compiler again in the process itself (an optimizer's state read
+        for the profile: about 6 s of the event loop under load), so the warm-up also
+        serializes its updated model as a commit would (without writing it;
+        docs/service.md, "First use")."""
         from pingnav.planning.batch import drive
         from pingnav.service.client import ReplayWalk
         from pingnav.service.protocol import Estimate
@@ -180,6 +184,7 @@ class Service:
             dt_s=self.config.dt_s,
             estimate_period_s=self.config.estimate_period_s,
         )
+        saved = 0
         while rw.walk.t_s < WARM_UP_WALK_S and not rw.finished:
             m = rw.estimate()
             est = Estimate(m["t_s"], m["x"], m["y"], m["floor"], m["heading_rad"], m["speaking"])
@@ -191,7 +196,12 @@ class Service:
                 agent.apply_update(job)
             elif agent.update_pending:
                 agent.run_pending_update()
-        say(f"warmed up in {time.perf_counter() - t0:.1f} s (model updates: {len(agent.updates)})")
+            if len(agent.updates) == 1 and not saved:  # what a commit of it would write
+                saved = len(profile_npz(agent))
+        say(
+            f"warmed up in {time.perf_counter() - t0:.1f} s "
+            f"(model updates: {len(agent.updates)}; profile of {saved} bytes)"
+        )
 
     # -------------------------------------------------------------- users
     def user_of(self, token: str | None) -> str:
@@ -378,9 +388,7 @@ class Service:
         new_updates = [] if agent is None else agent.updates[live.saved_updates :]
         model_npz = None
         if new_updates:  # read here: the agent is not deciding now, nothing changes it
-            buf = io.BytesIO()
-            np.savez(buf, **agent.model.arrays())
-            model_npz = buf.getvalue()
+            model_npz = profile_npz(agent)
         job = Commit(
             live.row_id,
             live.user_id,
@@ -426,6 +434,14 @@ class Service:
                     _write_profile(s, job)
                     s.flush()  # the next job of the same user sees this one's profile
         return [(True, None)] * len(jobs)
+
+
+def profile_npz(agent: Any) -> bytes:
+    """The agent's model as a profile stores it (``np.savez`` of its arrays: the
+    combiner, the new-user model, the optimizer state, the counters)."""
+    buf = io.BytesIO()
+    np.savez(buf, **agent.model.arrays())
+    return buf.getvalue()
 
 
 @dataclass
