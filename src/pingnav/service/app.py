@@ -162,14 +162,12 @@ class Service:
         """Pay this process's first-use costs before the first sessions do: one throwaway
         PING agent guides a simulated walker (the reference client's) on the embedded
         building past NavCog's warm-up, its first model update (trained and put in place
-        as a session's is) and its first planned decisions. Without it, the first PING
-        session's first estimate imported scipy.stats (0.4-1.1 s) and its first model
-        update PyTorch's optimizer and compiler modules (about 2 s); either stalls every
-        session's decisions while it runs, and the first commit of an updated profile
-        imported the compiler again in the process itself (an optimizer's state read
-        for the profile: about 6 s of the event loop under load), so the warm-up also
-        serializes its updated model as a commit would (without writing it;
-        docs/service.md, "First use")."""
+        as a session's is) and its first planned decisions, and its updated model is
+        serialized as a commit serializes it (not written). Without it, the first
+        session's first estimate imported scipy.stats (0.4-1.1 s), and the first commit
+        of an updated profile imported PyTorch's compiler modules on the event loop (an
+        optimizer's state read: about 6 s under load); every session's answers waited
+        meanwhile (docs/service.md, "First use")."""
         from pingnav.planning.batch import drive
         from pingnav.service.client import ReplayWalk
         from pingnav.service.protocol import Estimate
@@ -196,7 +194,7 @@ class Service:
                 agent.apply_update(job)
             elif agent.update_pending:
                 agent.run_pending_update()
-            if len(agent.updates) == 1 and not saved:  # what a commit of it would write
+            if agent.updates and not saved:  # what a commit of the update would write
                 saved = len(profile_npz(agent))
         say(
             f"warmed up in {time.perf_counter() - t0:.1f} s "

@@ -50,8 +50,8 @@ class ServiceConfig:
     warm_up: bool = True
     """At start-up, before ``/v1/health`` answers, guide one simulated PING walk past its
     first model update and planned decisions (:meth:`pingnav.service.app.Service.warm_up`),
-    so that no session pays the process's first-use costs; False: start at once (tests
-    that do not measure time)."""
+    so that no session pays the process's first-use costs (about 3 s); False: start
+    without it, and the first sessions pay them."""
     batch_window_ms: float = 2.0
     """PING decisions arriving within this long are served together [ms]."""
     decision_budget_ms: float = 100.0
