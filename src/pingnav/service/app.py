@@ -36,7 +36,7 @@ from pingnav.service.auth import bearer, new_token, token_hash
 from pingnav.service.batcher import Batcher, Gatherer
 from pingnav.service.config import ServiceConfig, ServiceError, default_db_url
 from pingnav.service.guide import Guide, event_record, run_alone
-from pingnav.service.protocol import AppEvent, BadMessage, parse
+from pingnav.service.protocol import AppEvent, BadMessage, Estimate, parse
 from pingnav.service.trainer import Trainer
 
 POLICIES = ("ping", "navcog")
@@ -170,30 +170,26 @@ class Service:
         meanwhile (docs/service.md, "First use")."""
         from pingnav.planning.batch import drive
         from pingnav.service.client import ReplayWalk
-        from pingnav.service.protocol import Estimate
 
         t0 = time.perf_counter()
         agent = self.new_policy("ping", "", "0")
         rw = ReplayWalk("route1", 0, "ping", max_time_s=WARM_UP_WALK_S + 5.0)
-        guide = Guide(
-            rw.walk.plan,
-            rw.walk.route,
-            agent,
-            dt_s=self.config.dt_s,
-            estimate_period_s=self.config.estimate_period_s,
-        )
+        guide = self.new_guide(rw.walk.plan, rw.walk.route, agent)
+        floors = set(rw.walk.plan.floors)
         saved = 0
         while rw.walk.t_s < WARM_UP_WALK_S and not rw.finished:
-            m = rw.estimate()
-            est = Estimate(m["t_s"], m["x"], m["y"], m["floor"], m["heading_rad"], m["speaking"])
+            # read as the stream reads an app's frame
+            est = parse(
+                json.dumps(rw.estimate()), max_bytes=self.config.max_frame_bytes, floors=floors
+            )
+            assert isinstance(est, Estimate)
             guide.check(est)
             rw.apply(drive(guide.steps(est)))
-            job = None if self.config.await_updates else agent.take_pending_update()
-            if job is not None:
-                job.run(None if self.trainer is None else self.trainer.train)
-                agent.apply_update(job)
-            elif agent.update_pending:
-                agent.run_pending_update()
+            if agent.update_pending:
+                job = None if self.config.await_updates else agent.take_pending_update()
+                self.train(agent, job)
+                if job is not None:
+                    agent.apply_update(job)
             if agent.updates and not saved:  # what a commit of the update would write
                 saved = len(profile_npz(agent))
         say(
@@ -253,6 +249,16 @@ class Service:
         cfg = AgentConfig(mode="ping", mpc=self.models["mpc"], defer_updates=True)
         return PINGAgent(scheme, cfg, rng)
 
+    def new_guide(self, plan: FloorPlan, route: Route, policy: Any) -> Guide:
+        """``policy`` guiding ``route`` at the service's ticks and estimate period."""
+        return Guide(
+            plan,
+            route,
+            policy,
+            dt_s=self.config.dt_s,
+            estimate_period_s=self.config.estimate_period_s,
+        )
+
     def open_live(self, row: db.SessionRow) -> Live:
         """The session ``row`` in memory. After a restart it is rebuilt from the database:
         the policy from the user's profile, then the session's log replayed
@@ -263,13 +269,7 @@ class Service:
         plan = self.plan_of(row.map_id, row.user_id)
         route = plan_route_ends(plan, row.start, row.goal)
         policy = self.new_policy(row.policy, row.user_id, row.id)
-        guide = Guide(
-            plan,
-            route,
-            policy,
-            dt_s=self.config.dt_s,
-            estimate_period_s=self.config.estimate_period_s,
-        )
+        guide = self.new_guide(plan, route, policy)
         if row.status == "walking":  # resumed after a restart: replay what was logged
             with self.factory() as s:
                 log = s.scalars(
@@ -326,18 +326,23 @@ class Service:
             return
         await self.await_update(live)  # updates build on each other, in order
         job = None if self.config.await_updates else agent.take_pending_update()
-        trainer = self.trainer
 
         def run() -> None:
             t0 = time.perf_counter()
-            if job is None:
-                agent.run_pending_update()
-            else:
-                job.run(None if trainer is None else trainer.train)
+            self.train(agent, job)
             self.update_ms.append((time.perf_counter() - t0) * 1000.0)
 
         live.update_job = job
         live.update = asyncio.get_running_loop().run_in_executor(self.updater, run)
+
+    def train(self, agent: Any, job: Any) -> None:
+        """Run ``agent``'s pending model update: ``job`` (taken out by
+        :meth:`~pingnav.agent.PINGAgent.take_pending_update`) in :attr:`trainer`'s
+        process, or, with no job, on the agent's own model here."""
+        if job is None:
+            agent.run_pending_update()
+        else:
+            job.run(None if self.trainer is None else self.trainer.train)
 
     async def await_update(self, live: Live) -> None:
         """Wait for the session's model update started by :meth:`start_update`, and put
