@@ -101,18 +101,20 @@ def check(cfg: cf.CounterfactualConfig, models: dict[str, Any], out: Path) -> li
         nav.train_models = real
 
 
-def response(cfg: cf.CounterfactualConfig, models: dict[str, Any]) -> dict[str, Any]:
-    """The model's predicted response to a correction against silence (module docstring)."""
+def response(
+    cfg: cf.CounterfactualConfig, models: dict[str, Any], walks: list[Any]
+) -> dict[str, Any]:
+    """The model's predicted response to a word against silence (module docstring), at
+    the probe's moments of the checked ``walks`` (as recorded by the check)."""
     vocab = cf._vocab_matrix()
     horizon = 40
     rows: dict[str, list[list[float]]] = {w: [] for w in PROBED}
-    for i in range(cfg.walkers):
-        _, recorded = cf._walk_words(cfg, i)
+    for recorded in walks:
         model, enc = cf._predictors(cfg, models, recorded.plan)["agnostic"]
         log = recorded.log()
         heard = [(ev.onset_s, ev.instruction) for ev in recorded.events]
-        for t0 in np.arange(20.0, float(log.t_s[-1]) - 25.0, 15.0):
-            hist = cf._history(log.est, log.t_s, heard, float(t0), 0.5, vocab)
+        for t0 in _moments(recorded):
+            hist = cf._history(log.est, log.t_s, heard, t0, 0.5, vocab)
             if hist is None:
                 continue
             p, a, floor = hist
@@ -121,20 +123,13 @@ def response(cfg: cf.CounterfactualConfig, models: dict[str, Any]) -> dict[str, 
             for r, w in enumerate(PROBED, start=1):
                 seqs[r, 0] = index_of(w)
             q = np.concatenate([rollout_from(model, cur, vocab[r][None], enc).pose for r in seqs])
-            h0 = q[0, 0, 2]
+            at = [4, 8, 20]  # 2, 4 and 10 s of 0.5 s steps
             for r, w in enumerate(PROBED, start=1):
-                side = 1.0 if w.endswith("left") else -1.0
-                dh = [
-                    side * float(np.degrees(np.angle(np.exp(1j * (q[r, s, 2] - q[0, s, 2])))))
-                    for s in (4, 8, 20)
-                ]
-                d = q[r, 20, :2] - q[0, 20, :2]
-                lateral = side * float(-np.sin(h0) * d[0] + np.cos(h0) * d[1])
-                rows[w].append([*dh, lateral])
+                rows[w].append(_towards(w, q[r, at], q[0, at], float(q[0, 0, 2])))
     return _summary(rows)
 
 
-def simulator_response(cfg: cf.CounterfactualConfig) -> dict[str, Any]:
+def simulator_response(cfg: cf.CounterfactualConfig, walks: list[Any]) -> dict[str, Any]:
     """The same probe on the walker's own simulator: at the same moments of the same
     walks (under NavCog's rules up to then), two copies with the same noise walk 10 s on
     with nothing said, one of them told the word at the first tick."""
@@ -142,50 +137,55 @@ def simulator_response(cfg: cf.CounterfactualConfig) -> dict[str, Any]:
 
     rows: dict[str, list[list[float]]] = {w: [] for w in PROBED}
     nav_cfg = cfg.walk_config()
-    for i in range(cfg.walkers):
-        _, recorded = cf._walk_words(cfg, i)
-        end = float(recorded.log().t_s[-1])
+    for i, recorded in enumerate(walks):
         walk, _ = new_walk(i, "navcog", nav_cfg, {}, trial_route(nav_cfg, i))
-        for t0 in np.arange(20.0, end - 25.0, 15.0):
-            if not cf._walk_until(walk, float(t0)):
+        for t0 in _moments(recorded):
+            if not cf._walk_until(walk, t0):
                 break
+            start = walk.pose.heading_rad
             poses = {w: _walk_on(walk.copy(), w) for w in (None, *PROBED)}
             silent = poses[None]
             if silent is None:
                 continue
             for w in PROBED:
                 told = poses[w]
-                if told is None:
-                    continue
-                side = 1.0 if w.endswith("left") else -1.0
-                dh = [
-                    side * float(np.degrees(np.angle(np.exp(1j * (told[s][2] - silent[s][2])))))
-                    for s in range(3)
-                ]
-                h0 = silent[3][2]
-                d = np.array(told[2][:2]) - np.array(silent[2][:2])
-                lateral = side * float(-np.sin(h0) * d[0] + np.cos(h0) * d[1])
-                rows[w].append([*dh, lateral])
+                if told is not None:
+                    rows[w].append(_towards(w, told, silent, start))
     return _summary(rows)
 
 
-def _walk_on(walk: Any, word: str | None) -> list[tuple[float, float, float]] | None:
-    """Poses (x, y, heading) of ``walk`` 2, 4 and 10 s on and where it started, with
-    ``word`` said at the first tick and nothing else (None: it ended first)."""
+def _moments(recorded: Any) -> list[float]:
+    """The probe's moments of a recorded walk: every 15 s from 20 s, 25 s before its end."""
+    return [float(t) for t in np.arange(20.0, float(recorded.log().t_s[-1]) - 25.0, 15.0)]
+
+
+def _towards(word: str, told: np.ndarray, silent: np.ndarray, heading0: float) -> list[float]:
+    """Heading differences [deg] of ``told`` against ``silent`` (poses x, y, heading at
+    2, 4 and 10 s) and the lateral offset [m] at 10 s across ``heading0``, both towards
+    ``word``'s side."""
+    side = 1.0 if word.endswith("left") else -1.0
+    told, silent = np.asarray(told, dtype=float), np.asarray(silent, dtype=float)
+    dh = np.degrees(np.angle(np.exp(1j * (told[:, 2] - silent[:, 2]))))
+    d = told[-1, :2] - silent[-1, :2]
+    lateral = -np.sin(heading0) * d[0] + np.cos(heading0) * d[1]
+    return [*(side * dh).tolist(), float(side * lateral)]
+
+
+def _walk_on(walk: Any, word: str | None) -> np.ndarray | None:
+    """Poses (x, y, heading) of ``walk`` 2, 4 and 10 s on, with ``word`` said at the
+    first tick and nothing else (None: it ended first)."""
     out: list[tuple[float, float, float]] = []
-    p = walk.pose
-    start = (p.x, p.y, p.heading_rad)
+    said = [cf.PLANNER_VOCABULARY[index_of(word)]] if word else []
     for tick in range(1, 101):
         obs = walk.begin()
         if obs is None:
             return None
         walk.policy.act(obs)  # the rules' state moves on; what they say is not said
-        said = [cf.PLANNER_VOCABULARY[index_of(word)]] if word and tick == 1 else []
-        walk.advance(said)
+        walk.advance(said if tick == 1 else [])
         if tick in (20, 40, 100):
             p = walk.pose
             out.append((p.x, p.y, p.heading_rad))
-    return [*out, start]
+    return np.array(out)
 
 
 def _summary(rows: dict[str, list[list[float]]]) -> dict[str, Any]:
@@ -219,6 +219,8 @@ def main() -> None:
     args = ap.parse_args()
     if not 1 <= args.members <= 20 or not 1 <= args.walkers <= 100:
         ap.error("--members must be 1..20 and --walkers 1..100")
+    if not (0.0 <= args.rollout_weight <= 100.0 and 0.0 <= args.corrections_per_min <= 60.0):
+        ap.error("--rollout-weight must be within 0-100 and --corrections-per-min within 0-60")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     cfg = cf.CounterfactualConfig(
@@ -269,8 +271,9 @@ def main() -> None:
         "share_every_member_predicts_gain": round(float((ins.min(1) > 0).mean()), 3),
         "members_sd_mean": round(float(ins.std(1).mean()), 3),
     }
-    result["response"] = response(cfg, first)
-    result["simulator_response"] = simulator_response(cfg)
+    walks = [cf._walk_words(cfg, i)[1] for i in range(cfg.walkers)]  # as the check walked
+    result["response"] = response(cfg, first, walks)
+    result["simulator_response"] = simulator_response(cfg, walks)
     write_json_atomic(out / "metrics.json", result)
     for kind, v in result["spearman"].items():
         print(f"{kind:8s} n={v['n']:3d} members {v['members']} mean {v['mean']} min {v['min']}")
